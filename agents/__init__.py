@@ -1,0 +1,1 @@
+"""Agents: action-category memories, DTW categorisation and the paper's update rules."""

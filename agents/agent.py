@@ -1,0 +1,249 @@
+"""An agent: its category memory and its part in each imitation game.
+
+The agent is the in-process implementation of :class:`protocol.ports.AgentPort`; the Zenoh
+agent process serves the very same object.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.body import Body
+from agents.category import ActionCategory, FloatArray
+from agents.memory import CategoryMemory
+from agents.params import GameParams
+from agents.rules import (
+    add_random_category,
+    do_other_updates,
+    find_action,
+    imitator_feedback,
+    initiator_feedback,
+)
+from protocol.errors import BadRequest, Busy, UnknownGame
+from protocol.messages import GameId, GameStart, Performance, Role
+from protocol.ports import WorldDirectory
+from world.seeding import STREAM_DECISION, keyed_rng
+from world.types import WorldInfo
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class _Game:
+    """What an agent keeps while one game is under way."""
+
+    start: GameStart
+    memory: CategoryMemory
+    body: Body
+    rng: np.random.Generator
+    #: the initiator's performed category, or the imitator's recognised one
+    category_id: int | None = None
+    observation: FloatArray | None = None
+    cut_short: bool = False
+    judged: bool | None = None
+    concluded: bool = False
+
+
+def check_observation(observation: object) -> FloatArray:
+    """``observation`` as a finite float64 ``(T, 3)`` array, or BadRequest saying why not."""
+    try:
+        array = np.asarray(observation, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise BadRequest(f"observation is not numeric: {exc}") from None
+    if array.ndim != 2 or array.shape[1] != 3 or array.shape[0] < 1:
+        raise BadRequest(f"an observation has shape (T, 3) with T >= 1, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise BadRequest("observation has NaN or infinite values")
+    return array
+
+
+class Agent:
+    """One agent: a category memory and the decisions of the paper's games.
+
+    ``worlds`` gives the port of the world that a game's lease names. ``on_commit`` is called
+    with the kept memory after each committed game (an agent process persists it there).
+    """
+
+    def __init__(
+        self,
+        agent_id: str,
+        *,
+        params: GameParams,
+        worlds: WorldDirectory,
+        memory: CategoryMemory | None = None,
+        run: int = 0,
+        on_commit: Callable[[Agent], None] | None = None,
+    ) -> None:
+        self._id = agent_id
+        self.params = params
+        self._worlds = worlds
+        self.memory = memory if memory is not None else CategoryMemory()
+        self.run = run
+        self._on_commit = on_commit
+        self._infos: dict[str, WorldInfo] = {}
+        self._game: _Game | None = None
+
+    @property
+    def agent_id(self) -> str:
+        """This agent's name in the population."""
+        return self._id
+
+    # -- the steps of a game ------------------------------------------------------------
+
+    def _begin(self, start: GameStart, role: Role) -> _Game:
+        if start.role is not role:
+            raise BadRequest(f"{self._id} was asked to act as {role.name.lower()} in a game "
+                             f"that names it {Role(start.role).name.lower()}")
+        if self._id not in start.lease.agents:
+            raise BadRequest(f"the lease of game {start.game} is not for {self._id}")
+        if start.game.run != self.run:
+            raise UnknownGame(f"{self._id} is in run {self.run}, not run {start.game.run}")
+        if self._game is not None:
+            raise Busy(f"{self._id} is already in game {self._game.start.game}")
+        world = self._worlds(start.lease.world_id)
+        info = self._infos.get(start.lease.world_id)
+        if info is None:
+            info = self._infos[start.lease.world_id] = world.info()
+        game = _Game(
+            start=start,
+            memory=self.memory.copy(),
+            body=Body(world, info, start, self._id),
+            rng=keyed_rng(start.run_seed, STREAM_DECISION, start.game.game, int(role)),
+        )
+        self._game = game
+        return game
+
+    def _current(self, game_id: GameId, role: Role | None = None) -> _Game:
+        game = self._game
+        if game is None or game.start.game != game_id:
+            raise UnknownGame(f"{self._id} is not playing game {game_id}")
+        if role is not None and game.start.role is not role:
+            raise UnknownGame(f"{self._id} is not the {role.name.lower()} of game {game_id}")
+        return game
+
+    def _staged(self, start: GameStart, role: Role, step: Callable[[_Game], Performance]) -> Performance:
+        game = self._begin(start, role)
+        try:
+            return step(game)
+        except BaseException:
+            # A step that fails leaves the agent as it was before the game.
+            self._game = None
+            raise
+
+    def initiate(self, start: GameStart) -> Performance:
+        """As initiator: choose a category uniformly, count its use, and perform it."""
+
+        def step(game: _Game) -> Performance:
+            if len(game.memory) == 0:
+                add_random_category(game.memory, game.body, game.rng)
+                game.cut_short = True
+                return Performance(None)
+            categories = list(game.memory)
+            chosen = categories[int(game.rng.integers(len(categories)))]
+            chosen.usage += 1
+            game.category_id = chosen.id
+            return Performance(game.body.perform(chosen.action))
+
+        return self._staged(start, Role.INITIATOR, step)
+
+    def imitate(self, start: GameStart, observation: FloatArray) -> Performance:
+        """As imitator: categorise the observation O1 and perform the category found (a_rec)."""
+        observed = check_observation(observation)
+
+        def step(game: _Game) -> Performance:
+            game.observation = observed
+            if len(game.memory) == 0:
+                if start.variant == "imitator-learns":
+                    find_action(game.memory, game.body, observed)
+                else:
+                    # findaction needs the calibration this game does without.
+                    add_random_category(game.memory, game.body, game.rng)
+                game.cut_short = True
+                return Performance(None)
+            recognised = game.memory.nearest(observed)
+            game.category_id = recognised.id
+            return Performance(game.body.perform(recognised.action))
+
+        return self._staged(start, Role.IMITATOR, step)
+
+    def judge(self, game_id: GameId, observation: FloatArray) -> bool:
+        """As initiator: categorise the imitation O2; success iff it is the category performed.
+
+        In the initiator-learns game the initiator applies its update (fig. 11) here.
+        """
+        game = self._current(game_id, Role.INITIATOR)
+        observed = check_observation(observation)
+        if game.category_id is None or game.judged is not None:
+            raise UnknownGame(f"game {game_id} is not waiting for {self._id}'s judgement")
+        performed = game.memory.get(game.category_id)
+        recognised = game.memory.nearest(observed)
+        success = recognised.id == performed.id
+        if success:
+            performed.success += 1
+        if game.start.variant == "initiator-learns":
+            initiator_feedback(
+                game.memory, performed, recognised, game.body, success=success, params=self.params
+            )
+        game.judged = success
+        return success
+
+    def conclude(self, game_id: GameId, *, success: bool) -> int:
+        """Apply the imitator's feedback (imitator-learns) and do-other-updates, staged."""
+        game = self._current(game_id)
+        if game.concluded:
+            raise UnknownGame(f"game {game_id} is already concluded for {self._id}")
+        if not game.cut_short:
+            if game.start.role is Role.IMITATOR and game.start.variant == "imitator-learns":
+                assert game.category_id is not None and game.observation is not None
+                imitator_feedback(
+                    game.memory,
+                    game.memory.get(game.category_id),
+                    game.body,
+                    game.observation,
+                    success=success,
+                    params=self.params,
+                )
+            do_other_updates(game.memory, game.body, game.rng, params=self.params)
+        game.concluded = True
+        return len(game.memory)
+
+    def commit(self, game_id: GameId) -> None:
+        """Keep the concluded game's staged memory."""
+        game = self._current(game_id)
+        if not game.concluded:
+            raise UnknownGame(f"game {game_id} is not concluded for {self._id}")
+        self.memory = game.memory
+        self._game = None
+        if self._on_commit is not None:
+            self._on_commit(self)
+
+    def abort(self, game_id: GameId) -> None:
+        """Drop whatever the game staged; the memory stays as before it."""
+        if self._game is not None and self._game.start.game == game_id:
+            logger.info("%s: game %s aborted, nothing of it kept", self._id, game_id)
+            self._game = None
+
+    # -- what the arbiter may read ------------------------------------------------------
+
+    def repertoire(self) -> FloatArray:
+        """The kept categories' actions, one flattened action a row."""
+        return self.memory.actions()
+
+    def size(self) -> int:
+        """The number of kept categories."""
+        return len(self.memory)
+
+    def reset(self, run: int) -> None:
+        """Start run ``run`` with an empty memory."""
+        if self._game is not None:
+            raise Busy(f"{self._id} is in game {self._game.start.game}; cannot reset")
+        self.memory = CategoryMemory()
+        self.run = run
+
+    def categories(self) -> list[ActionCategory]:
+        """The kept categories (copies), for inspection and persistence."""
+        return list(self.memory.copy())

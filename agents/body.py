@@ -1,0 +1,58 @@
+"""An agent's use of the arm and head during one game: S (execute and observe) and Sinv."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.category import FloatArray
+from protocol.messages import GameStart
+from protocol.ports import WorldPort
+from world.arm import inverse_kinematics
+from world.types import ActionSpace, ExecutionKey, WorldInfo
+
+
+@dataclass
+class Body:
+    """The arm and head as one participant may use them in one game, under its lease.
+
+    Each execution gets the next index of this participant's executions in the game, so the
+    observation noise is the same whichever process runs the game.
+    """
+
+    world: WorldPort
+    info: WorldInfo
+    start: GameStart
+    performer: str
+    executions: int = field(default=0)
+
+    @property
+    def space(self) -> ActionSpace:
+        """The action space of the game."""
+        return self.start.space
+
+    def perform(self, action: FloatArray) -> FloatArray:
+        """S: execute ``action`` and return what the head observed."""
+        key = ExecutionKey(
+            self.start.run_seed, self.start.game.game, int(self.start.role), self.executions
+        )
+        self.executions += 1
+        return self.world.execute(
+            action, space=self.space, key=key, lease=self.start.lease.token, performer=self.performer
+        )
+
+    def random_action(self, rng: np.random.Generator) -> FloatArray:
+        """A random reachable action."""
+        return self.info.sample_action(rng, self.space)
+
+    def action_of(self, observation: FloatArray) -> FloatArray:
+        """Sinv: the action whose start and end are the observation's first and last points.
+
+        The points are mapped through the calibration and clipped into the reachable workspace,
+        since noise can put an observed endpoint just outside it.
+        """
+        ends = self.info.workspace.clip(self.info.calibration.to_arm(observation[[0, -1]]))
+        if self.space == "cartesian":
+            return ends
+        return np.asarray(inverse_kinematics(ends), dtype=np.float64)

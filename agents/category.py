@@ -1,0 +1,31 @@
+"""An action category: an action, its observation, and how often it was used and succeeded."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(slots=True)
+class ActionCategory:
+    """The paper's tuple (action, observation) with its usage and success counts.
+
+    ``id`` is unique within one agent's memory and never reused, so "the category performed"
+    and "the category recognised" can be compared even after removals. The arrays are never
+    changed in place: a shift replaces them, which lets a staged copy of a memory share them.
+    """
+
+    id: int
+    action: FloatArray
+    observation: FloatArray
+    usage: int = 0
+    success: int = 0
+
+    @property
+    def success_ratio(self) -> float:
+        """success / usage; 0 for a category never used (the paper leaves this undefined)."""
+        return self.success / self.usage if self.usage else 0.0

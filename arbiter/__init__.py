@@ -1,0 +1,1 @@
+"""The arbiter: pairs agents, drives imitation games and records the population measures."""

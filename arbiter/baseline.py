@@ -1,0 +1,74 @@
+"""The random-repertoire baseline: the success agents would have with random repertoires of
+the sizes the population reached, without learning."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from agents.memory import CategoryMemory
+from arbiter.game import new_lease
+from protocol.messages import GameId, Role
+from protocol.ports import WorldPort
+from world.seeding import STREAM_BASELINE, keyed_rng
+from world.types import ActionSpace, ExecutionKey, FloatArray
+
+#: the performer name the arbiter uses for its own executions
+ARBITER = "arbiter"
+
+
+def random_baseline_success(
+    world: WorldPort,
+    *,
+    world_id: str,
+    sizes: Sequence[int],
+    space: ActionSpace,
+    games: int,
+    run: int,
+    run_seed: int,
+) -> float:
+    """Imitative success of ``games`` games (no updates) between random repertoires.
+
+    Each agent gets a random repertoire of its size (random reachable actions, observed once);
+    a game succeeds when the imitation of a random category of a random initiator is recognised
+    by the initiator as that category; a game with an empty repertoire fails, as in the real
+    game. Executions use game number 0, which no real game has.
+    """
+    if games == 0 or len(sizes) < 2:
+        return float("nan")
+    info = world.info()
+    rng = keyed_rng(run_seed, STREAM_BASELINE)
+    game = GameId(run, 0)
+    lease = new_lease(world_id=world_id, game=game, agents=(ARBITER,), duration=3600.0)
+    executions = 0
+
+    def observe(action: FloatArray) -> FloatArray:
+        nonlocal executions
+        key = ExecutionKey(run_seed, 0, int(Role.OBSERVER), executions)
+        executions += 1
+        return world.execute(action, space=space, key=key, lease=lease.token, performer=ARBITER)
+
+    world.grant(lease)
+    try:
+        memories = []
+        for size in sizes:
+            memory = CategoryMemory()
+            for _ in range(size):
+                action = info.sample_action(rng, space)
+                memory.add(action, observe(action))
+            memories.append(memory)
+        successes = 0
+        n = len(memories)
+        for _ in range(games):
+            i = int(rng.integers(n))
+            m = int(rng.integers(n - 1))
+            m += m >= i
+            initiator, imitator = memories[i], memories[m]
+            if len(initiator) == 0 or len(imitator) == 0:
+                continue
+            categories = list(initiator)
+            chosen = categories[int(rng.integers(len(categories)))]
+            recognised = imitator.nearest(observe(chosen.action))
+            successes += initiator.nearest(observe(recognised.action)).id == chosen.id
+        return successes / games
+    finally:
+        world.release(lease.token)

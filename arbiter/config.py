@@ -1,0 +1,166 @@
+"""An experiment's configuration: defaults, presets, a TOML file and command-line options.
+
+Precedence, lowest first: the defaults, the preset, the TOML file, the explicit options.
+Everything is validated before any work starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from agents.params import GameParams
+from protocol.messages import VARIANTS, Variant
+from world.noise import NoiseModel
+from world.types import ACTION_SPACES, ActionSpace
+
+WORLD_BACKENDS = ("kinematic", "pybullet")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be run; the message says which value and why."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExperimentConfig:
+    """One experiment: its population, its length, its game and its world."""
+
+    agents: int = 2
+    games: int = 10_000
+    runs: int = 1
+    variant: Variant = "imitator-learns"
+    action_space: ActionSpace = "cartesian"
+    seed: int = 0
+    #: games per measurement window (the paper's 100)
+    window: int = 100
+    #: games played with random repertoires to estimate the random baseline, per run
+    baseline_games: int = 1_000
+    world: str = "kinematic"
+    #: worker processes for runs in parallel; 0 means one per core, at most one per run
+    workers: int = 0
+    game: GameParams = field(default_factory=GameParams)
+    noise: NoiseModel = field(default_factory=NoiseModel)
+
+    def __post_init__(self) -> None:
+        for name, least in (("agents", 2), ("games", 1), ("runs", 1), ("window", 1),
+                            ("baseline_games", 0), ("seed", 0), ("workers", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{name} must be a whole number, got {value!r}")
+            if value < least:
+                hint = " (a game needs two distinct agents)" if name == "agents" else ""
+                raise ConfigError(f"{name} must be at least {least}, got {value}{hint}")
+        if self.variant not in VARIANTS:
+            raise ConfigError(f"unknown variant {self.variant!r}; expected one of {VARIANTS}")
+        if self.action_space not in ACTION_SPACES:
+            raise ConfigError(
+                f"unknown action space {self.action_space!r}; expected one of {ACTION_SPACES}"
+            )
+        if self.world not in WORLD_BACKENDS:
+            raise ConfigError(f"unknown world {self.world!r}; expected one of {WORLD_BACKENDS}")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "fig6": {"agents": 2, "games": 10_000, "runs": 10},
+    "fig8": {"agents": 5, "games": 10_000, "runs": 10},
+    "fig12": {"agents": 2, "games": 100_000, "runs": 1, "variant": "initiator-learns",
+              "action_space": "motor"},
+}
+
+_SECTIONS: dict[str, type] = {"game": GameParams, "noise": NoiseModel}
+
+
+def _check_keys(values: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(values) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown {where} option(s) {', '.join(unknown)}; "
+                          f"known: {', '.join(sorted(allowed))}")
+
+
+def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in update.items():
+        if key in _SECTIONS and isinstance(value, Mapping):
+            merged[key] = {**merged.get(key, {}), **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    """The options of a TOML config file; ConfigError if it cannot be read."""
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def resolve(
+    *,
+    preset: str | None = None,
+    file_values: Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> ExperimentConfig:
+    """Build a validated configuration from a preset, file values and explicit overrides.
+
+    ``file_values`` and ``overrides`` use the TOML layout: experiment options at the top,
+    ``game`` and ``noise`` as tables.
+    """
+    values: dict[str, Any] = {}
+    if preset is not None:
+        if preset not in PRESETS:
+            raise ConfigError(f"unknown preset {preset!r}; expected one of {', '.join(PRESETS)}")
+        values = _merge(values, PRESETS[preset])
+    for layer in (file_values or {}, overrides or {}):
+        values = _merge(values, layer)
+    top = {f.name for f in fields(ExperimentConfig)}
+    _check_keys(values, top, "experiment")
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in _SECTIONS:
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"[{key}] must be a table of options")
+            section = _SECTIONS[key]
+            _check_keys(value, {f.name for f in fields(section)}, f"[{key}]")
+            for name, item in value.items():
+                if isinstance(item, float) and math.isnan(item):
+                    raise ConfigError(f"{key}.{name} is NaN")
+            try:
+                kwargs[key] = section(**value)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"[{key}]: {exc}") from None
+        else:
+            kwargs[key] = value
+    return ExperimentConfig(**kwargs)
+
+
+def as_dict(config: ExperimentConfig) -> dict[str, Any]:
+    """The configuration as plain TOML-ready values (``game`` and ``noise`` as tables)."""
+    return dataclasses.asdict(config)
+
+
+def to_toml(values: Mapping[str, Any]) -> str:
+    """Write flat values and one level of tables as TOML (all this project's configs need)."""
+
+    def scalar(value: Any) -> str:
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, (int, float)):
+            return repr(value)
+        if isinstance(value, str):
+            return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        raise TypeError(f"cannot write {value!r} to TOML")
+
+    lines = [f"{k} = {scalar(v)}" for k, v in values.items() if not isinstance(v, Mapping)]
+    for key, table in values.items():
+        if isinstance(table, Mapping):
+            lines += ["", f"[{key}]"] + [f"{k} = {scalar(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"

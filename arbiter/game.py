@@ -1,0 +1,106 @@
+"""The game driver: one imitation game between two agents on one world, through their ports.
+
+The same function drives plain objects in ``imitation simulate`` and Zenoh proxies in the
+distributed run.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+from dataclasses import dataclass
+
+from protocol.errors import GameError
+from protocol.messages import GameId, GameStart, Lease, Role, Variant
+from protocol.ports import AgentPort, WorldPort
+from world.types import ActionSpace
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GameRecord:
+    """The outcome of one played game and the two participants' repertoire sizes after it."""
+
+    game: GameId
+    initiator: str
+    imitator: str
+    success: bool
+    initiator_size: int
+    #: None when the game ended before the imitator took part (its memory is unchanged)
+    imitator_size: int | None
+
+
+class GameVoided(Exception):
+    """A game that could not be completed; neither participant kept anything of it."""
+
+    def __init__(self, game: GameId, reason: str, *, cause: BaseException | None = None) -> None:
+        super().__init__(f"game {game.run}:{game.game} voided: {reason}")
+        self.game = game
+        self.reason = reason
+        self.cause = cause
+
+
+def new_lease(*, world_id: str, game: GameId, agents: tuple[str, ...], duration: float) -> Lease:
+    """A lease with a fresh unguessable token (not from the run's generators: it is no draw of
+    the experiment, and must not be predictable from the seed)."""
+    return Lease(secrets.token_hex(16), world_id, game, agents, duration)
+
+
+def play_game(
+    *,
+    game: GameId,
+    run_seed: int,
+    initiator: AgentPort,
+    imitator: AgentPort,
+    world: WorldPort,
+    world_id: str,
+    variant: Variant,
+    space: ActionSpace,
+    lease_duration: float = 30.0,
+) -> GameRecord:
+    """Play one game (paper, figs 4 and 10); GameVoided if any participant fails.
+
+    Every participant's steps are staged and committed only once both have concluded, so a
+    voided game changes no memory.
+    """
+    lease = new_lease(world_id=world_id, game=game,
+                      agents=(initiator.agent_id, imitator.agent_id), duration=lease_duration)
+
+    def start(role: Role, partner: AgentPort) -> GameStart:
+        return GameStart(game, run_seed, role, partner.agent_id, variant, space, lease)
+
+    begun: list[AgentPort] = []
+    try:
+        world.grant(lease)
+        begun.append(initiator)
+        shown = initiator.initiate(start(Role.INITIATOR, imitator))
+        success = False
+        if shown.observation is not None:
+            begun.append(imitator)
+            imitation = imitator.imitate(start(Role.IMITATOR, initiator), shown.observation)
+            if imitation.observation is not None:
+                success = initiator.judge(game, imitation.observation)
+        sizes = [agent.conclude(game, success=success) for agent in begun]
+        for agent in begun:
+            agent.commit(game)
+    except (GameError, OSError, TimeoutError) as exc:
+        for agent in begun:
+            try:
+                agent.abort(game)
+            except (GameError, OSError, TimeoutError) as abort_error:
+                logger.warning("could not abort game %s on %s: %s", game, agent.agent_id, abort_error)
+        raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
+    finally:
+        try:
+            world.release(lease.token)
+        except (GameError, OSError, TimeoutError) as exc:
+            logger.warning("could not release the lease of game %s: %s", game, exc)
+    return GameRecord(
+        game=game,
+        initiator=initiator.agent_id,
+        imitator=imitator.agent_id,
+        success=success,
+        initiator_size=sizes[0],
+        imitator_size=sizes[1] if len(sizes) > 1 else None,
+    )

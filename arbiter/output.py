@@ -1,0 +1,126 @@
+"""The output folder of an experiment: config.toml, games.csv, metrics.csv, summary.json.
+
+``imitation simulate`` and the distributed arbiter write the same files with this code, so the
+two can be compared byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from arbiter.config import ExperimentConfig, as_dict, to_toml
+from arbiter.game import GameRecord
+from arbiter.measures import WindowRow
+
+GAMES_HEADER = "run,game,initiator,imitator,success\n"
+METRICS_HEADER = "run,game,success,categories,category_variance\n"
+
+
+def package_version() -> str:
+    """The installed version of imitation-games."""
+    try:
+        return metadata.version("imitation-games")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader sees the old file or the whole new one."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    with temporary.open("w", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(temporary, path)
+
+
+def game_line(record: GameRecord) -> str:
+    """One games.csv row."""
+    g = record.game
+    return f"{g.run},{g.game},{record.initiator},{record.imitator},{int(record.success)}\n"
+
+
+def _number(value: float) -> str:
+    return "nan" if math.isnan(value) else repr(round(value, 10))
+
+
+def window_line(row: WindowRow) -> str:
+    """One metrics.csv row."""
+    return (f"{row.run},{row.game},{_number(row.success)},{_number(row.categories)},"
+            f"{_number(row.category_variance)}\n")
+
+
+def write_config(out: Path, config: ExperimentConfig, *, extra: dict[str, Any] | None = None) -> None:
+    """config.toml: the fully resolved configuration, the seed and the package version."""
+    values: dict[str, Any] = {"package_version": package_version(), **(extra or {})}
+    values.update(as_dict(config))
+    write_atomically(out / "config.toml", to_toml(values))
+
+
+def write_tables(out: Path, games: Iterable[GameRecord], windows: Iterable[WindowRow]) -> None:
+    """games.csv and metrics.csv."""
+    write_atomically(out / "games.csv", GAMES_HEADER + "".join(map(game_line, games)))
+    write_atomically(out / "metrics.csv", METRICS_HEADER + "".join(map(window_line, windows)))
+
+
+def final_measures(
+    *, config: ExperimentConfig, games: Sequence[GameRecord], windows: Sequence[WindowRow],
+    baselines: Sequence[float], tail: int = 1000,
+) -> dict[str, float]:
+    """The mean over runs of the last ``tail`` games: success from the games, categories and
+    category variance from the windows ending in those games."""
+    first = max(0, config.games - tail)
+    runs = sorted({record.game.run for record in games})
+    success, categories, variance = [], [], []
+    for run in runs:
+        outcomes = [r.success for r in games if r.game.run == run and r.game.game > first]
+        rows = [w for w in windows if w.run == run and w.game > first]
+        success.append(float(np.mean(outcomes)) if outcomes else math.nan)
+        categories.append(float(np.mean([w.categories for w in rows])) if rows else math.nan)
+        cv = [w.category_variance for w in rows if not math.isnan(w.category_variance)]
+        variance.append(float(np.mean(cv)) if cv else math.nan)
+
+    def mean(values: Sequence[float]) -> float:
+        kept = [v for v in values if not math.isnan(v)]
+        return float(np.mean(kept)) if kept else math.nan
+
+    return {
+        "success": mean(success),
+        "categories": mean(categories),
+        "category_variance": mean(variance),
+        "random_baseline_success": mean(baselines),
+    }
+
+
+def write_summary(
+    out: Path,
+    *,
+    config: ExperimentConfig,
+    games: Sequence[GameRecord],
+    windows: Sequence[WindowRow],
+    baselines: Sequence[float],
+    wall_seconds: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """summary.json; returns what it wrote."""
+    summary: dict[str, Any] = {
+        "agents": config.agents,
+        "games": config.games,
+        "runs": config.runs,
+        "variant": config.variant,
+        "final": final_measures(config=config, games=games, windows=windows, baselines=baselines),
+        "wall_seconds": round(wall_seconds, 3),
+        "games_per_second": round(len(games) / wall_seconds, 1) if wall_seconds > 0 else None,
+        **(extra or {}),
+    }
+    text = json.dumps(summary, indent=2, allow_nan=True).replace("NaN", "null")
+    write_atomically(out / "summary.json", text + "\n")
+    return summary

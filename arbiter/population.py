@@ -1,0 +1,42 @@
+"""An in-process population: agents and a world as plain objects, for ``imitation simulate``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agents.agent import Agent
+from arbiter.config import ExperimentConfig
+from world.world import Backend, World
+
+
+def make_backend(config: ExperimentConfig, *, world_id: str = "world-0") -> Backend:
+    """The world backend the configuration names."""
+    if config.world == "kinematic":
+        from world.kinematic import KinematicBackend
+
+        return KinematicBackend(world_id=world_id, noise=config.noise)
+    from world.pybullet_backend import PybulletBackend
+
+    return PybulletBackend(world_id=world_id)
+
+
+def agent_ids(count: int) -> list[str]:
+    """The names of a population of ``count`` agents; zero-padded so they sort numerically."""
+    width = len(str(count - 1))
+    return [f"agent-{i:0{width}d}" for i in range(count)]
+
+
+@dataclass
+class LocalPopulation:
+    """``config.agents`` agents sharing one world, all in this process."""
+
+    world: World
+    agents: list[Agent]
+
+    @classmethod
+    def build(cls, config: ExperimentConfig) -> LocalPopulation:
+        """Make the world and the agents of ``config``."""
+        world = World(make_backend(config))
+        agents = [Agent(name, params=config.game, worlds=lambda _world_id: world)
+                  for name in agent_ids(config.agents)]
+        return cls(world, agents)

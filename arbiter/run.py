@@ -1,0 +1,102 @@
+"""One run of an experiment: random pairing, the games in order, the measures per window."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from arbiter.baseline import random_baseline_success
+from arbiter.config import ExperimentConfig
+from arbiter.game import GameRecord, play_game
+from arbiter.measures import WindowRecorder, WindowRow
+from protocol.messages import GameId
+from protocol.ports import AgentPort, WorldPort
+from world.seeding import STREAM_PAIRING, keyed_rng
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced."""
+
+    run: int
+    run_seed: int
+    games: list[GameRecord] = field(default_factory=list)
+    windows: list[WindowRow] = field(default_factory=list)
+    baseline_success: float = float("nan")
+    final_sizes: list[int] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+
+class Pairing:
+    """Draws initiator and imitator: two distinct agents, uniformly, from the run's generator."""
+
+    def __init__(self, run_seed: int) -> None:
+        self._rng = keyed_rng(run_seed, STREAM_PAIRING)
+
+    def draw(self, count: int) -> tuple[int, int]:
+        """Indices of the initiator and the imitator among ``count`` agents."""
+        initiator = int(self._rng.integers(count))
+        imitator = int(self._rng.integers(count - 1))
+        return initiator, imitator + (imitator >= initiator)
+
+
+def play_run(
+    *,
+    config: ExperimentConfig,
+    run: int,
+    run_seed: int,
+    agents: Sequence[AgentPort],
+    world: WorldPort,
+    world_id: str,
+    on_game: Callable[[GameRecord], None] | None = None,
+    on_window: Callable[[WindowRow], None] | None = None,
+) -> RunResult:
+    """Play ``config.games`` games of one run serially on one world.
+
+    Agents are ordered by id so that the pairing depends on the seed alone. A voided game
+    stops the run with GameVoided: in one process nothing can vanish, so a void is a bug.
+    """
+    began = time.perf_counter()
+    ordered = sorted(agents, key=lambda agent: agent.agent_id)
+    for agent in ordered:
+        agent.reset(run)
+    result = RunResult(run=run, run_seed=run_seed)
+    recorder = WindowRecorder(run=run, agents=[a.agent_id for a in ordered], window=config.window)
+    pairing = Pairing(run_seed)
+    for number in range(1, config.games + 1):
+        i, m = pairing.draw(len(ordered))
+        record = play_game(
+            game=GameId(run, number),
+            run_seed=run_seed,
+            initiator=ordered[i],
+            imitator=ordered[m],
+            world=world,
+            world_id=world_id,
+            variant=config.variant,
+            space=config.action_space,
+        )
+        result.games.append(record)
+        recorder.record(record)
+        if on_game is not None:
+            on_game(record)
+        if recorder.pending == config.window or number == config.games:
+            row = recorder.close([agent.repertoire() for agent in ordered])
+            result.windows.append(row)
+            if on_window is not None:
+                on_window(row)
+    result.final_sizes = [recorder.sizes[a.agent_id] for a in ordered]
+    result.baseline_success = random_baseline_success(
+        world,
+        world_id=world_id,
+        sizes=result.final_sizes,
+        space=config.action_space,
+        games=config.baseline_games,
+        run=run,
+        run_seed=run_seed,
+    )
+    result.wall_seconds = time.perf_counter() - began
+    return result

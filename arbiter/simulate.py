@@ -1,0 +1,158 @@
+"""``imitation simulate``: an experiment in one machine, runs in parallel across cores."""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import queue
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any, TextIO
+
+from arbiter.config import ExperimentConfig
+from arbiter.figures import draw_figures
+from arbiter.output import write_config, write_summary, write_tables
+from arbiter.population import LocalPopulation
+from arbiter.progress import Progress
+from arbiter.run import RunResult, play_run
+from world.seeding import run_seeds
+
+logger = logging.getLogger(__name__)
+
+#: games between two progress reports from a worker
+_REPORT_EVERY = 100
+
+_progress_queue: Any = None
+
+
+def _init_worker(progress: Any) -> None:
+    global _progress_queue
+    _progress_queue = progress
+
+
+def simulate_run(config: ExperimentConfig, run: int, run_seed: int) -> RunResult:
+    """One run in this process, reporting progress to the pool's queue if there is one."""
+    population = LocalPopulation.build(config)
+    reports = _progress_queue
+    counter = 0
+
+    def on_game(_record: object) -> None:
+        nonlocal counter
+        counter += 1
+        if counter == _REPORT_EVERY:
+            if reports is not None:
+                reports.put(counter)
+            counter = 0
+
+    result = play_run(
+        config=config, run=run, run_seed=run_seed, agents=population.agents,
+        world=population.world, world_id=population.world.info().world_id,
+        on_game=on_game if reports is not None else None,
+    )
+    if reports is not None and counter:
+        reports.put(counter)
+    return result
+
+
+def worker_count(config: ExperimentConfig) -> int:
+    """How many processes to run the runs in."""
+    cores = os.cpu_count() or 1
+    wanted = config.workers or cores
+    return max(1, min(wanted, config.runs))
+
+
+def run_all(config: ExperimentConfig, *, stream: TextIO | None = None) -> list[RunResult]:
+    """Every run of ``config``, in parallel when there are several runs and cores.
+
+    On Ctrl-C the runs already finished are returned (the caller writes them); the others are
+    cancelled.
+    """
+    seeds = run_seeds(config.seed, config.runs)
+    progress = Progress(config.runs * config.games, stream=stream)
+    results: list[RunResult] = []
+    workers = worker_count(config)
+    if workers == 1:
+        global _progress_queue
+        try:
+            _progress_queue = _Direct(progress)
+            for run, seed in enumerate(seeds):
+                results.append(simulate_run(config, run, seed))
+        except KeyboardInterrupt:
+            logger.warning("interrupted: keeping the %d finished run(s)", len(results))
+        finally:
+            _progress_queue = None
+            progress.finish()
+        return results
+    context = multiprocessing.get_context("spawn")
+    reports = context.Manager().Queue()
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                             initargs=(reports,)) as pool:
+        pending: set[Future[RunResult]] = {
+            pool.submit(simulate_run, config, run, seed) for run, seed in enumerate(seeds)
+        }
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(reports, progress)
+                results.extend(future.result() for future in done)
+            _drain(reports, progress)
+        except KeyboardInterrupt:
+            logger.warning("interrupted: keeping the %d finished run(s)", len(results))
+            for future in pending:
+                future.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+        finally:
+            progress.finish()
+    return sorted(results, key=lambda result: result.run)
+
+
+class _Direct:
+    """A stand-in for the pool's queue when the runs are played in this process."""
+
+    def __init__(self, progress: Progress) -> None:
+        self._progress = progress
+
+    def put(self, count: int) -> None:
+        self._progress.advance(count)
+
+
+def _drain(reports: Any, progress: Progress) -> None:
+    while True:
+        try:
+            progress.advance(reports.get_nowait())
+        except queue.Empty:
+            return
+
+
+def write_outputs(
+    out: Path, config: ExperimentConfig, results: list[RunResult], *, wall_seconds: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write the whole output folder for ``results``; return the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    games = [record for result in results for record in result.games]
+    windows = [row for result in results for row in result.windows]
+    baselines = [result.baseline_success for result in results]
+    write_config(out, config)
+    write_tables(out, games, windows)
+    complete = len(results) == config.runs
+    summary = write_summary(
+        out, config=config, games=games, windows=windows, baselines=baselines,
+        wall_seconds=wall_seconds,
+        extra={"runs_completed": len(results), "complete": complete, **(extra or {})},
+    )
+    if windows:
+        final = summary["final"]["random_baseline_success"]
+        title = f"{config.agents} agents, {config.variant}, {config.action_space} space"
+        draw_figures(windows, out / "figures", title=title,
+                     baseline=final if final is not None else float("nan"))
+    return summary
+
+
+def simulate(config: ExperimentConfig, out: Path, *, stream: TextIO | None = None) -> dict[str, Any]:
+    """Run the experiment and write its output folder; return the summary."""
+    began = time.perf_counter()
+    results = run_all(config, stream=stream)
+    return write_outputs(out, config, results, wall_seconds=time.perf_counter() - began)

@@ -1,0 +1,1 @@
+"""The wire contract between processes: key expressions, messages and their codec."""

@@ -1,0 +1,93 @@
+"""The interfaces through which the game is driven.
+
+An agent and a world each have two implementations of their port: the plain object (used by
+``imitation simulate``) and a Zenoh proxy (used by the distributed run). The arbiter's game
+driver sees only these ports, so both runs share every line of game code.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.messages import GameId, GameStart, Lease, Performance
+from world.types import ActionSpace, ExecutionKey, WorldInfo
+
+FloatArray = NDArray[np.float64]
+
+
+class WorldPort(Protocol):
+    """A world's arm and stereo head, as a participant or the arbiter reaches them."""
+
+    def info(self) -> WorldInfo:
+        """Workspace, joint limits, calibration and frame rate."""
+        ...
+
+    def execute(
+        self, action: FloatArray, *, space: ActionSpace, key: ExecutionKey, lease: str, performer: str
+    ) -> FloatArray:
+        """Execute ``action`` for ``performer`` under the lease ``lease``; return its observation."""
+        ...
+
+    def grant(self, lease: Lease) -> None:
+        """Accept a lease (the arbiter's call)."""
+        ...
+
+    def release(self, token: str) -> None:
+        """End a lease early (the arbiter's call); unknown tokens are ignored."""
+        ...
+
+
+class WorldDirectory(Protocol):
+    """How an agent reaches the world that its lease names."""
+
+    def __call__(self, world_id: str) -> WorldPort: ...
+
+
+class AgentPort(Protocol):
+    """One agent's part in the games, as the arbiter drives it.
+
+    Every step of a game is staged; nothing the agent learns in a game is kept until
+    :meth:`commit`, and :meth:`abort` drops it, so a game voided half-way changes nothing.
+    """
+
+    @property
+    def agent_id(self) -> str: ...
+
+    def initiate(self, start: GameStart) -> Performance:
+        """As initiator: choose a category and perform it (or add one if the memory is empty)."""
+        ...
+
+    def imitate(self, start: GameStart, observation: FloatArray) -> Performance:
+        """As imitator: categorise ``observation`` and perform the category found."""
+        ...
+
+    def judge(self, game: GameId, observation: FloatArray) -> bool:
+        """As initiator: is the imitation ``observation`` categorised as the category performed?"""
+        ...
+
+    def conclude(self, game: GameId, *, success: bool) -> int:
+        """Apply the outcome's updates and do-other-updates (staged); return the staged size."""
+        ...
+
+    def commit(self, game: GameId) -> None:
+        """Keep what the game staged."""
+        ...
+
+    def abort(self, game: GameId) -> None:
+        """Drop what the game staged; unknown games are ignored."""
+        ...
+
+    def repertoire(self) -> FloatArray:
+        """The committed categories' actions, one flattened action a row (for the measures)."""
+        ...
+
+    def size(self) -> int:
+        """The number of committed categories."""
+        ...
+
+    def reset(self, run: int) -> None:
+        """Empty the memory for a new run."""
+        ...

@@ -1,0 +1,43 @@
+"""Builders shared by the tests: real worlds and agents with zero or default noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.agent import Agent
+from agents.body import Body
+from agents.params import GameParams
+from arbiter.game import new_lease
+from protocol.messages import GameId, GameStart, Role
+from world.kinematic import KinematicBackend
+from world.noise import NoiseModel
+from world.world import World
+
+
+def quiet_world(world_id: str = "world-0") -> World:
+    """A kinematic world without observation noise."""
+    return World(KinematicBackend(world_id=world_id, noise=NoiseModel(0.0, 0.0, 0.0)))
+
+
+def game_body(world: World, *, performer: str = "agent-a", role: Role = Role.IMITATOR,
+              variant: str = "imitator-learns", space: str = "cartesian", game: int = 1) -> Body:
+    """A body leased for one game on ``world``."""
+    lease = new_lease(world_id=world.info().world_id, game=GameId(0, game),
+                      agents=(performer, "agent-b"), duration=60.0)
+    world.grant(lease)
+    start = GameStart(GameId(0, game), 1234, role, "agent-b", variant, space, lease)  # type: ignore[arg-type]
+    return Body(world, world.info(), start, performer)
+
+
+def agents_on(world: World, names: list[str], params: GameParams | None = None) -> list[Agent]:
+    """Agents that all use ``world``."""
+    return [Agent(n, params=params or GameParams(), worlds=lambda _id: world) for n in names]
+
+
+def centre_action(world: World, offset: float = 0.0) -> np.ndarray:
+    """A cartesian action in the middle of the workspace, moved by ``offset`` along x."""
+    ws = world.info().workspace
+    low, high = np.asarray(ws.low), np.asarray(ws.high)
+    mid = (low + high) / 2
+    span = (high - low) / 6
+    return np.stack([mid - span + [offset, 0, 0], mid + span + [offset, 0, 0]])

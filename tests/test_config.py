@@ -1,0 +1,76 @@
+"""Configuration: presets, precedence, and clear refusals before any work starts."""
+
+import math
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from arbiter.config import ConfigError, as_dict, resolve, to_toml
+
+
+def test_presets_and_overrides() -> None:
+    fig6 = resolve(preset="fig6")
+    assert (fig6.agents, fig6.games, fig6.runs) == (2, 10_000, 10)
+    fig12 = resolve(preset="fig12", overrides={"agents": 3})
+    assert fig12.agents == 3
+    assert fig12.variant == "initiator-learns"
+    assert fig12.action_space == "motor"
+    assert fig12.games == 100_000
+
+
+def test_file_values_sit_between_preset_and_options() -> None:
+    config = resolve(preset="fig8", file_values={"games": 50, "noise": {"jitter": 0.0}},
+                     overrides={"games": 70})
+    assert config.games == 70
+    assert config.agents == 5
+    assert config.noise.jitter == 0.0
+
+
+def test_written_toml_reads_back_to_the_same_config() -> None:
+    config = resolve(preset="fig12", overrides={"game": {"shift_factor": 0.25}})
+    again = resolve(file_values=tomllib.loads(to_toml(as_dict(config))))
+    assert again == config
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"agents": 1}, "agents must be at least 2"),
+        ({"games": -5}, "games must be at least 1"),
+        ({"runs": 0}, "runs must be at least 1"),
+        ({"variant": "teacher-learns"}, "unknown variant"),
+        ({"action_space": "joint"}, "unknown action space"),
+        ({"noise": {"jitter": math.nan}}, "noise.jitter is NaN"),
+        ({"noise": {"jitter": -1.0}}, "jitter"),
+        ({"game": {"shift_factor": 0.0}}, "shift_factor"),
+        ({"colour": "red"}, "unknown experiment option"),
+        ({"noise": {"wobble": 1.0}}, "unknown [noise] option"),
+        ({"agents": 2.5}, "agents must be a whole number"),
+    ],
+)
+def test_bad_configuration_is_refused_with_a_clear_message(values: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        resolve(overrides=values)
+
+
+def test_unknown_preset_is_refused() -> None:
+    with pytest.raises(ConfigError, match="unknown preset"):
+        resolve(preset="fig99")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--agents", "1"], ["--games", "-3"], ["--jitter", "nan"], ["--variant", "nobody-learns"]],
+)
+def test_cli_stops_before_any_work(tmp_path: Path, argv: list[str]) -> None:
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "arbiter.cli", "simulate", "--out", str(out), *argv],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert done.returncode == 2
+    assert "error" in done.stderr.lower()
+    assert not out.exists()

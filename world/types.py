@@ -1,0 +1,141 @@
+"""What every world, and every agent using one, agrees on.
+
+The three spaces of the paper (fig. 2):
+
+- action space: the arm's base frame, metres; an action is a start and an end point of the
+  gripper, an array of shape ``(2, 3)``;
+- motor space: six motor targets in radians; a motor-space action is ``(2, 6)``;
+- observation space: the stereo head's frame, metres; an observation is a ``(T, 3)`` series of
+  gripper positions sampled at the world's frame rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+ActionSpace = Literal["cartesian", "motor"]
+ACTION_SPACES: tuple[ActionSpace, ...] = ("cartesian", "motor")
+N_MOTORS = 6
+
+FloatArray = NDArray[np.float64]
+
+
+class UnreachableAction(ValueError):
+    """An action the arm cannot execute (outside the workspace or the joint limits)."""
+
+
+class InvalidAction(ValueError):
+    """An action that is not an action: wrong shape, not finite, unknown action space."""
+
+
+def action_shape(space: ActionSpace) -> tuple[int, int]:
+    """The shape of one action in ``space``."""
+    if space == "cartesian":
+        return (2, 3)
+    if space == "motor":
+        return (2, N_MOTORS)
+    raise InvalidAction(f"unknown action space {space!r}; expected one of {ACTION_SPACES}")
+
+
+def check_action(action: object, space: ActionSpace) -> FloatArray:
+    """Return ``action`` as a float64 array, or raise :class:`InvalidAction` saying why not."""
+    shape = action_shape(space)
+    try:
+        array = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidAction(f"action is not numeric: {exc}") from None
+    if array.shape != shape:
+        raise InvalidAction(f"a {space} action has shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise InvalidAction("action has NaN or infinite values")
+    return array
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """An axis-aligned box in action space that the arm reaches everywhere.
+
+    A box is convex, so every shift between two actions inside it stays inside it.
+    """
+
+    low: tuple[float, float, float]
+    high: tuple[float, float, float]
+
+    def contains(self, points: FloatArray, *, tolerance: float = 1e-9) -> bool:
+        """True when every point of ``points`` (``(..., 3)``) lies in the box."""
+        low = np.asarray(self.low) - tolerance
+        high = np.asarray(self.high) + tolerance
+        return bool(np.all((points >= low) & (points <= high)))
+
+    def clip(self, points: FloatArray) -> FloatArray:
+        """The nearest points inside the box."""
+        return np.clip(points, self.low, self.high)
+
+    def sample(self, rng: np.random.Generator, count: int) -> FloatArray:
+        """``count`` points drawn uniformly in the box, shape ``(count, 3)``."""
+        return rng.uniform(self.low, self.high, size=(count, 3))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The rigid transform from the camera frame to the arm's base frame.
+
+    ``p_arm = rotation @ p_camera + translation``.
+    """
+
+    rotation: tuple[tuple[float, float, float], ...]
+    translation: tuple[float, float, float]
+
+    def to_arm(self, points: FloatArray) -> FloatArray:
+        """Map camera-frame points ``(..., 3)`` to the arm frame."""
+        return points @ np.asarray(self.rotation).T + np.asarray(self.translation)
+
+    def to_camera(self, points: FloatArray) -> FloatArray:
+        """Map arm-frame points ``(..., 3)`` to the camera frame."""
+        rotation = np.asarray(self.rotation)
+        return (points - np.asarray(self.translation)) @ rotation
+
+
+@dataclass(frozen=True)
+class WorldInfo:
+    """What a world tells about itself; all an agent needs to act and to interpret."""
+
+    world_id: str
+    backend: str
+    workspace: Workspace
+    joint_limits: tuple[tuple[float, float], ...]
+    calibration: Calibration
+    frame_rate: float
+
+    def sample_action(self, rng: np.random.Generator, space: ActionSpace) -> FloatArray:
+        """A random reachable action in ``space``: two points, or two motor vectors."""
+        if space == "cartesian":
+            return self.workspace.sample(rng, 2)
+        limits = np.asarray(self.joint_limits)
+        return rng.uniform(limits[:, 0], limits[:, 1], size=(2, N_MOTORS))
+
+    def clip_action(self, action: FloatArray, space: ActionSpace) -> FloatArray:
+        """The nearest action inside the reachable set (a box in either space)."""
+        if space == "cartesian":
+            return self.workspace.clip(action)
+        limits = np.asarray(self.joint_limits)
+        return np.clip(action, limits[:, 0], limits[:, 1])
+
+
+@dataclass(frozen=True)
+class ExecutionKey:
+    """Names one execution so that its observation noise does not depend on message timing.
+
+    ``performer`` is the performer's role in the game (0 initiator, 1 imitator, 2 a game-less
+    use such as a baseline or calibration); ``index`` counts that performer's executions within
+    the game.
+    """
+
+    run_seed: int
+    game: int
+    performer: int
+    index: int
