@@ -96,8 +96,10 @@ class Agent:
 
     def _begin(self, start: GameStart, role: Role) -> _Game:
         if start.role is not role:
-            raise BadRequest(f"{self._id} was asked to act as {role.name.lower()} in a game "
-                             f"that names it {Role(start.role).name.lower()}")
+            raise BadRequest(
+                f"{self._id} was asked to act as {role.name.lower()} in a game "
+                f"that names it {Role(start.role).name.lower()}"
+            )
         if self._id not in start.lease.agents:
             raise BadRequest(f"the lease of game {start.game} is not for {self._id}")
         if start.game.run != self.run:
@@ -125,7 +127,9 @@ class Agent:
             raise UnknownGame(f"{self._id} is not the {role.name.lower()} of game {game_id}")
         return game
 
-    def _staged(self, start: GameStart, role: Role, step: Callable[[_Game], Performance]) -> Performance:
+    def _staged(
+        self, start: GameStart, role: Role, step: Callable[[_Game], Performance]
+    ) -> Performance:
         game = self._begin(start, role)
         try:
             return step(game)
@@ -143,8 +147,7 @@ class Agent:
                 game.cut_short = True
                 return Performance(None)
             categories = list(game.memory)
-            chosen = categories[int(game.rng.integers(len(categories)))]
-            chosen.usage += 1
+            chosen = game.memory.tally(categories[int(game.rng.integers(len(categories)))], uses=1)
             game.category_id = chosen.id
             return Performance(game.body.perform(chosen.action))
 
@@ -183,7 +186,7 @@ class Agent:
         recognised = game.memory.nearest(observed)
         success = recognised.id == performed.id
         if success:
-            performed.success += 1
+            performed = recognised = game.memory.tally(performed, successes=1)
         if game.start.variant == "initiator-learns":
             initiator_feedback(
                 game.memory, performed, recognised, game.body, success=success, params=self.params
@@ -245,5 +248,5 @@ class Agent:
         self.run = run
 
     def categories(self) -> list[ActionCategory]:
-        """The kept categories (copies), for inspection and persistence."""
-        return list(self.memory.copy())
+        """The kept categories (immutable), for inspection and persistence."""
+        return list(self.memory)

@@ -39,7 +39,11 @@ class Body:
         )
         self.executions += 1
         return self.world.execute(
-            action, space=self.space, key=key, lease=self.start.lease.token, performer=self.performer
+            action,
+            space=self.space,
+            key=key,
+            lease=self.start.lease.token,
+            performer=self.performer,
         )
 
     def random_action(self, rng: np.random.Generator) -> FloatArray:

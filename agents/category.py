@@ -10,13 +10,14 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class ActionCategory:
     """The paper's tuple (action, observation) with its usage and success counts.
 
     ``id`` is unique within one agent's memory and never reused, so "the category performed"
-    and "the category recognised" can be compared even after removals. The arrays are never
-    changed in place: a shift replaces them, which lets a staged copy of a memory share them.
+    and "the category recognised" are compared by id, even across updates and removals.
+    A category is immutable: the memory replaces it on every update, so a staged copy of a
+    memory shares every category it has not changed.
     """
 
     id: int

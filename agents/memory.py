@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -43,7 +43,7 @@ class CategoryMemory:
     def copy(self) -> CategoryMemory:
         """An independent copy whose changes leave this memory as it is."""
         twin = CategoryMemory.__new__(CategoryMemory)
-        twin._categories = [copy.copy(c) for c in self._categories]
+        twin._categories = list(self._categories)
         twin._next_id = self._next_id
         twin._packed = self._packed
         twin._shared = self._shared = True
@@ -70,12 +70,35 @@ class CategoryMemory:
         self._categories.append(category)
         return category
 
-    def reshape(self, category: ActionCategory, action: FloatArray, observation: FloatArray) -> None:
-        """Give ``category`` a new action and observation (a shift)."""
-        index = next(i for i, c in enumerate(self._categories) if c is category)
+    def _index(self, category: ActionCategory) -> int:
+        for index, held in enumerate(self._categories):
+            if held.id == category.id:
+                return index
+        raise KeyError(f"no category {category.id}")
+
+    def tally(
+        self, category: ActionCategory, *, uses: int = 0, successes: int = 0
+    ) -> ActionCategory:
+        """Count uses and successes of ``category``; returns the updated category."""
+        index = self._index(category)
+        held = self._categories[index]
+        updated = dataclasses.replace(
+            held, usage=held.usage + uses, success=held.success + successes
+        )
+        self._categories[index] = updated
+        return updated
+
+    def reshape(
+        self, category: ActionCategory, action: FloatArray, observation: FloatArray
+    ) -> ActionCategory:
+        """Give ``category`` a new action and observation (a shift); returns the new category."""
+        index = self._index(category)
         self._own_packed().replace(index, observation)
-        category.action = action
-        category.observation = observation
+        updated = dataclasses.replace(
+            self._categories[index], action=action, observation=observation
+        )
+        self._categories[index] = updated
+        return updated
 
     def remove_where(self, condition: Callable[[ActionCategory], bool]) -> list[ActionCategory]:
         """Remove every category meeting ``condition``; return the removed ones.

@@ -29,13 +29,20 @@ class GameParams:
     def __post_init__(self) -> None:
         for name in ("add_probability", "throwaway_threshold", "shift_threshold"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0):
+            if not (
+                isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0
+            ):
                 raise ValueError(f"game.{name} must be a number in [0, 1], got {value!r}")
         if not (math.isfinite(self.shift_factor) and 0.0 < self.shift_factor <= 1.0):
             raise ValueError(f"game.shift_factor must be in (0, 1], got {self.shift_factor!r}")
-        if isinstance(self.min_uses, bool) or not isinstance(self.min_uses, int) or self.min_uses < 0:
+        if (
+            isinstance(self.min_uses, bool)
+            or not isinstance(self.min_uses, int)
+            or self.min_uses < 0
+        ):
             raise ValueError(f"game.min_uses must be a whole number >= 0, got {self.min_uses!r}")
         if self.initiator_shift not in INITIATOR_SHIFTS:
             raise ValueError(
-                f"game.initiator_shift must be one of {INITIATOR_SHIFTS}, got {self.initiator_shift!r}"
+                f"game.initiator_shift must be one of {INITIATOR_SHIFTS}, "
+                f"got {self.initiator_shift!r}"
             )

@@ -14,7 +14,9 @@ from agents.memory import CategoryMemory
 from agents.params import GameParams
 
 
-def add_random_category(memory: CategoryMemory, body: Body, rng: np.random.Generator) -> ActionCategory:
+def add_random_category(
+    memory: CategoryMemory, body: Body, rng: np.random.Generator
+) -> ActionCategory:
     """Add a random reachable action with its observation S(action)."""
     action = body.random_action(rng)
     return memory.add(action, body.perform(action))
@@ -26,7 +28,12 @@ def find_action(memory: CategoryMemory, body: Body, observation: FloatArray) -> 
 
 
 def shift_closer(
-    memory: CategoryMemory, category: ActionCategory, body: Body, observation: FloatArray, *, params: GameParams
+    memory: CategoryMemory,
+    category: ActionCategory,
+    body: Body,
+    observation: FloatArray,
+    *,
+    params: GameParams,
 ) -> None:
     """shiftcloser(c, O): c.action += s (Sinv(O) - c.action); c.observation = S(c.action)."""
     target = body.action_of(observation)
@@ -48,9 +55,8 @@ def imitator_feedback(
     On failure a new category is made only when a_rec was successful before (ratio above the
     threshold, as fig. 5 and the text both say); otherwise a_rec is shifted.
     """
-    recognised.usage += 1
+    recognised = memory.tally(recognised, uses=1, successes=int(success))
     if success:
-        recognised.success += 1
         shift_closer(memory, recognised, body, observation, params=params)
     elif recognised.success_ratio > params.shift_threshold:
         find_action(memory, body, observation)

@@ -47,8 +47,15 @@ class ExperimentConfig:
     noise: NoiseModel = field(default_factory=NoiseModel)
 
     def __post_init__(self) -> None:
-        for name, least in (("agents", 2), ("games", 1), ("runs", 1), ("window", 1),
-                            ("baseline_games", 0), ("seed", 0), ("workers", 0)):
+        for name, least in (
+            ("agents", 2),
+            ("games", 1),
+            ("runs", 1),
+            ("window", 1),
+            ("baseline_games", 0),
+            ("seed", 0),
+            ("workers", 0),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ConfigError(f"{name} must be a whole number, got {value!r}")
@@ -68,8 +75,13 @@ class ExperimentConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     "fig6": {"agents": 2, "games": 10_000, "runs": 10},
     "fig8": {"agents": 5, "games": 10_000, "runs": 10},
-    "fig12": {"agents": 2, "games": 100_000, "runs": 1, "variant": "initiator-learns",
-              "action_space": "motor"},
+    "fig12": {
+        "agents": 2,
+        "games": 100_000,
+        "runs": 1,
+        "variant": "initiator-learns",
+        "action_space": "motor",
+    },
 }
 
 _SECTIONS: dict[str, type] = {"game": GameParams, "noise": NoiseModel}
@@ -78,8 +90,9 @@ _SECTIONS: dict[str, type] = {"game": GameParams, "noise": NoiseModel}
 def _check_keys(values: Mapping[str, Any], allowed: set[str], where: str) -> None:
     unknown = sorted(set(values) - allowed)
     if unknown:
-        raise ConfigError(f"unknown {where} option(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(sorted(allowed))}")
+        raise ConfigError(
+            f"unknown {where} option(s) {', '.join(unknown)}; known: {', '.join(sorted(allowed))}"
+        )
 
 
 def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:

@@ -12,7 +12,9 @@ import numpy as np
 from arbiter.measures import WindowRow
 
 
-def _by_game(rows: Sequence[WindowRow], field: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _by_game(
+    rows: Sequence[WindowRow], field: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     games = sorted({row.game for row in rows})
     runs = sorted({row.run for row in rows})
     table = np.full((len(runs), len(games)), np.nan)

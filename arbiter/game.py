@@ -64,8 +64,12 @@ def play_game(
     Every participant's steps are staged and committed only once both have concluded, so a
     voided game changes no memory.
     """
-    lease = new_lease(world_id=world_id, game=game,
-                      agents=(initiator.agent_id, imitator.agent_id), duration=lease_duration)
+    lease = new_lease(
+        world_id=world_id,
+        game=game,
+        agents=(initiator.agent_id, imitator.agent_id),
+        duration=lease_duration,
+    )
 
     def start(role: Role, partner: AgentPort) -> GameStart:
         return GameStart(game, run_seed, role, partner.agent_id, variant, space, lease)
@@ -89,7 +93,9 @@ def play_game(
             try:
                 agent.abort(game)
             except (GameError, OSError, TimeoutError) as abort_error:
-                logger.warning("could not abort game %s on %s: %s", game, agent.agent_id, abort_error)
+                logger.warning(
+                    "could not abort game %s on %s: %s", game, agent.agent_id, abort_error
+                )
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
     finally:
         try:

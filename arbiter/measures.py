@@ -59,8 +59,9 @@ class WindowRecorder:
     tracked from the game records rather than asked of every agent after every game.
     """
 
-    def __init__(self, *, run: int, agents: Sequence[str], window: int,
-                 sizes: dict[str, int] | None = None) -> None:
+    def __init__(
+        self, *, run: int, agents: Sequence[str], window: int, sizes: dict[str, int] | None = None
+    ) -> None:
         self.run = run
         self.window = window
         self.sizes = {agent: 0 for agent in agents}

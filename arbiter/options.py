@@ -35,38 +35,67 @@ _PLACES: dict[str, tuple[str | None, str]] = {
 def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str) -> None:
     """Add the experiment options; every one defaults to "not given" so presets can apply."""
     group = parser.add_argument_group("experiment")
-    group.add_argument("--config", type=Path, metavar="FILE",
-                       help="TOML file of options (top level, [game] and [noise] tables)")
-    group.add_argument("--preset", choices=sorted(PRESETS),
-                       help="a paper experiment: fig6 (2 agents, 10,000 games, 10 runs), fig8 "
-                            "(5 agents, same), fig12 (2 agents, initiator learns, motor space, "
-                            "100,000 games); explicit options override it")
+    group.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="TOML file of options (top level, [game] and [noise] tables)",
+    )
+    group.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="a paper experiment: fig6 (2 agents, 10,000 games, 10 runs), fig8 "
+        "(5 agents, same), fig12 (2 agents, initiator learns, motor space, "
+        "100,000 games); explicit options override it",
+    )
     group.add_argument("--agents", type=int, metavar="N", help="population size (default 2)")
     group.add_argument("--games", type=int, metavar="G", help="games per run (default 10000)")
     group.add_argument("--runs", type=int, metavar="R", help="independent runs (default 1)")
-    group.add_argument("--variant", choices=VARIANTS,
-                       help="who learns: the imitator (paper, section 3) or the initiator (section 6)")
-    group.add_argument("--action-space", choices=ACTION_SPACES,
-                       help="actions as gripper points (cartesian) or motor targets (motor)")
+    group.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        help="who learns: the imitator (paper, section 3) or the initiator (section 6)",
+    )
+    group.add_argument(
+        "--action-space",
+        choices=ACTION_SPACES,
+        help="actions as gripper points (cartesian) or motor targets (motor)",
+    )
     group.add_argument("--seed", type=int, metavar="S", help="experiment seed (default 0)")
     group.add_argument("--window", type=int, metavar="W", help="games per measurement window (100)")
-    group.add_argument("--baseline-games", type=int, metavar="B",
-                       help="games with random repertoires for the baseline, per run (1000)")
+    group.add_argument(
+        "--baseline-games",
+        type=int,
+        metavar="B",
+        help="games with random repertoires for the baseline, per run (1000)",
+    )
     group.add_argument("--world", choices=WORLD_BACKENDS, help="world backend (kinematic)")
-    group.add_argument("--workers", type=int, metavar="P",
-                       help="processes for parallel runs (0: one per core)")
-    group.add_argument("--out", type=Path, default=Path(default_out), metavar="DIR",
-                       help=f"output folder (default {default_out})")
+    group.add_argument(
+        "--workers", type=int, metavar="P", help="processes for parallel runs (0: one per core)"
+    )
+    group.add_argument(
+        "--out",
+        type=Path,
+        default=Path(default_out),
+        metavar="DIR",
+        help=f"output folder (default {default_out})",
+    )
     noise = parser.add_argument_group("observation noise (metres)")
     noise.add_argument("--jitter", type=float, help="per-frame noise sd")
     noise.add_argument("--offset", type=float, help="per-execution offset sd")
     noise.add_argument("--drop-probability", type=float, help="probability a frame is lost")
     game = parser.add_argument_group("update rules")
     game.add_argument("--shift-factor", type=float, help="the shift factor s")
-    game.add_argument("--initiator-shift", choices=INITIATOR_SHIFTS,
-                      help="reading of fig. 11 in the initiator-learns game")
-    game.add_argument("--add-probability", type=float,
-                      help="probability of adding a random category after a game (0.02)")
+    game.add_argument(
+        "--initiator-shift",
+        choices=INITIATOR_SHIFTS,
+        help="reading of fig. 11 in the initiator-learns game",
+    )
+    game.add_argument(
+        "--add-probability",
+        type=float,
+        help="probability of adding a random category after a game (0.02)",
+    )
 
 
 def experiment_from_args(args: argparse.Namespace) -> ExperimentConfig:

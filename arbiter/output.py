@@ -54,11 +54,15 @@ def _number(value: float) -> str:
 
 def window_line(row: WindowRow) -> str:
     """One metrics.csv row."""
-    return (f"{row.run},{row.game},{_number(row.success)},{_number(row.categories)},"
-            f"{_number(row.category_variance)}\n")
+    return (
+        f"{row.run},{row.game},{_number(row.success)},{_number(row.categories)},"
+        f"{_number(row.category_variance)}\n"
+    )
 
 
-def write_config(out: Path, config: ExperimentConfig, *, extra: dict[str, Any] | None = None) -> None:
+def write_config(
+    out: Path, config: ExperimentConfig, *, extra: dict[str, Any] | None = None
+) -> None:
     """config.toml: the fully resolved configuration, the seed and the package version."""
     values: dict[str, Any] = {"package_version": package_version(), **(extra or {})}
     values.update(as_dict(config))
@@ -72,8 +76,12 @@ def write_tables(out: Path, games: Iterable[GameRecord], windows: Iterable[Windo
 
 
 def final_measures(
-    *, config: ExperimentConfig, games: Sequence[GameRecord], windows: Sequence[WindowRow],
-    baselines: Sequence[float], tail: int = 1000,
+    *,
+    config: ExperimentConfig,
+    games: Sequence[GameRecord],
+    windows: Sequence[WindowRow],
+    baselines: Sequence[float],
+    tail: int = 1000,
 ) -> dict[str, float]:
     """The mean over runs of the last ``tail`` games: success from the games, categories and
     category variance from the windows ending in those games."""

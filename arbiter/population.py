@@ -37,6 +37,8 @@ class LocalPopulation:
     def build(cls, config: ExperimentConfig) -> LocalPopulation:
         """Make the world and the agents of ``config``."""
         world = World(make_backend(config))
-        agents = [Agent(name, params=config.game, worlds=lambda _world_id: world)
-                  for name in agent_ids(config.agents)]
+        agents = [
+            Agent(name, params=config.game, worlds=lambda _world_id: world)
+            for name in agent_ids(config.agents)
+        ]
         return cls(world, agents)

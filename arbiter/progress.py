@@ -44,8 +44,10 @@ class Progress:
         filled = int(width * self.done / self.total) if self.total else width
         eta = f"{int(left // 60):02d}:{int(left % 60):02d}" if left != float("inf") else "--:--"
         bar = "#" * filled + "." * (width - filled)
-        text = (f"[{bar}] {100 * self.done / max(self.total, 1):5.1f}%  {self.done:,}/{self.total:,} "
-                f"{self.label}  {rate:,.0f}/s  eta {eta}")
+        text = (
+            f"[{bar}] {100 * self.done / max(self.total, 1):5.1f}%  {self.done:,}/{self.total:,} "
+            f"{self.label}  {rate:,.0f}/s  eta {eta}"
+        )
         return f"{text}  {note}" if note else text
 
     def finish(self) -> None:

@@ -47,8 +47,12 @@ def simulate_run(config: ExperimentConfig, run: int, run_seed: int) -> RunResult
             counter = 0
 
     result = play_run(
-        config=config, run=run, run_seed=run_seed, agents=population.agents,
-        world=population.world, world_id=population.world.info().world_id,
+        config=config,
+        run=run,
+        run_seed=run_seed,
+        agents=population.agents,
+        world=population.world,
+        world_id=population.world.info().world_id,
         on_game=on_game if reports is not None else None,
     )
     if reports is not None and counter:
@@ -87,8 +91,9 @@ def run_all(config: ExperimentConfig, *, stream: TextIO | None = None) -> list[R
         return results
     context = multiprocessing.get_context("spawn")
     reports = context.Manager().Queue()
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                             initargs=(reports,)) as pool:
+    with ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_init_worker, initargs=(reports,)
+    ) as pool:
         pending: set[Future[RunResult]] = {
             pool.submit(simulate_run, config, run, seed) for run, seed in enumerate(seeds)
         }
@@ -127,7 +132,11 @@ def _drain(reports: Any, progress: Progress) -> None:
 
 
 def write_outputs(
-    out: Path, config: ExperimentConfig, results: list[RunResult], *, wall_seconds: float,
+    out: Path,
+    config: ExperimentConfig,
+    results: list[RunResult],
+    *,
+    wall_seconds: float,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write the whole output folder for ``results``; return the summary."""
@@ -139,19 +148,29 @@ def write_outputs(
     write_tables(out, games, windows)
     complete = len(results) == config.runs
     summary = write_summary(
-        out, config=config, games=games, windows=windows, baselines=baselines,
+        out,
+        config=config,
+        games=games,
+        windows=windows,
+        baselines=baselines,
         wall_seconds=wall_seconds,
         extra={"runs_completed": len(results), "complete": complete, **(extra or {})},
     )
     if windows:
         final = summary["final"]["random_baseline_success"]
         title = f"{config.agents} agents, {config.variant}, {config.action_space} space"
-        draw_figures(windows, out / "figures", title=title,
-                     baseline=final if final is not None else float("nan"))
+        draw_figures(
+            windows,
+            out / "figures",
+            title=title,
+            baseline=final if final is not None else float("nan"),
+        )
     return summary
 
 
-def simulate(config: ExperimentConfig, out: Path, *, stream: TextIO | None = None) -> dict[str, Any]:
+def simulate(
+    config: ExperimentConfig, out: Path, *, stream: TextIO | None = None
+) -> dict[str, Any]:
     """Run the experiment and write its output folder; return the summary."""
     began = time.perf_counter()
     results = run_all(config, stream=stream)

@@ -46,7 +46,8 @@ class PeerGone(GameError):
 
 
 ERRORS: dict[str, type[GameError]] = {
-    cls.code: cls for cls in (GameError, BadRequest, UnknownGame, Busy, LeaseRefused, Unreachable, PeerGone)
+    cls.code: cls
+    for cls in (GameError, BadRequest, UnknownGame, Busy, LeaseRefused, Unreachable, PeerGone)
 }
 
 

@@ -26,9 +26,15 @@ class WorldPort(Protocol):
         ...
 
     def execute(
-        self, action: FloatArray, *, space: ActionSpace, key: ExecutionKey, lease: str, performer: str
+        self,
+        action: FloatArray,
+        *,
+        space: ActionSpace,
+        key: ExecutionKey,
+        lease: str,
+        performer: str,
     ) -> FloatArray:
-        """Execute ``action`` for ``performer`` under the lease ``lease``; return its observation."""
+        """Execute ``action`` for ``performer`` under lease ``lease``; return its observation."""
         ...
 
     def grant(self, lease: Lease) -> None:

@@ -19,11 +19,22 @@ def quiet_world(world_id: str = "world-0") -> World:
     return World(KinematicBackend(world_id=world_id, noise=NoiseModel(0.0, 0.0, 0.0)))
 
 
-def game_body(world: World, *, performer: str = "agent-a", role: Role = Role.IMITATOR,
-              variant: str = "imitator-learns", space: str = "cartesian", game: int = 1) -> Body:
+def game_body(
+    world: World,
+    *,
+    performer: str = "agent-a",
+    role: Role = Role.IMITATOR,
+    variant: str = "imitator-learns",
+    space: str = "cartesian",
+    game: int = 1,
+) -> Body:
     """A body leased for one game on ``world``."""
-    lease = new_lease(world_id=world.info().world_id, game=GameId(0, game),
-                      agents=(performer, "agent-b"), duration=60.0)
+    lease = new_lease(
+        world_id=world.info().world_id,
+        game=GameId(0, game),
+        agents=(performer, "agent-b"),
+        duration=60.0,
+    )
     world.grant(lease)
     start = GameStart(GameId(0, game), 1234, role, "agent-b", variant, space, lease)  # type: ignore[arg-type]
     return Body(world, world.info(), start, performer)

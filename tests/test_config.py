@@ -22,8 +22,9 @@ def test_presets_and_overrides() -> None:
 
 
 def test_file_values_sit_between_preset_and_options() -> None:
-    config = resolve(preset="fig8", file_values={"games": 50, "noise": {"jitter": 0.0}},
-                     overrides={"games": 70})
+    config = resolve(
+        preset="fig8", file_values={"games": 50, "noise": {"jitter": 0.0}}, overrides={"games": 70}
+    )
     assert config.games == 70
     assert config.agents == 5
     assert config.noise.jitter == 0.0
@@ -69,7 +70,9 @@ def test_cli_stops_before_any_work(tmp_path: Path, argv: list[str]) -> None:
     out = tmp_path / "out"
     done = subprocess.run(
         [sys.executable, "-m", "arbiter.cli", "simulate", "--out", str(out), *argv],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode == 2
     assert "error" in done.stderr.lower()

@@ -44,7 +44,9 @@ def test_category_variance_is_the_mean_over_unordered_pairs() -> None:
     assert math.isnan(category_variance([a, np.zeros((0, 0))]))
 
 
-def _record(game: int, initiator: str, imitator: str, success: bool, si: int, sm: int | None) -> GameRecord:
+def _record(
+    game: int, initiator: str, imitator: str, success: bool, si: int, sm: int | None
+) -> GameRecord:
     return GameRecord(GameId(0, game), initiator, imitator, success, si, sm)
 
 

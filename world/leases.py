@@ -38,8 +38,11 @@ class LeaseBook:
         """Accept ``lease``; Busy if another lease is still active."""
         if lease.world_id != self.world_id:
             raise BadRequest(f"lease names world {lease.world_id!r}, this is {self.world_id!r}")
-        if not (isinstance(lease.duration, (int, float)) and math.isfinite(lease.duration)
-                and lease.duration > 0):
+        if not (
+            isinstance(lease.duration, (int, float))
+            and math.isfinite(lease.duration)
+            and lease.duration > 0
+        ):
             raise BadRequest(f"lease duration must be a positive number, got {lease.duration!r}")
         if len(lease.token) < 16:
             raise BadRequest("lease token is too short to be unguessable (16 characters at least)")
@@ -57,8 +60,10 @@ class LeaseBook:
         """The lease that allows ``performer`` to execute ``key``; LeaseRefused saying why not."""
         active = self._active()
         if active is None or active.lease.token != token:
-            raise LeaseRefused(f"no valid lease with that token on world {self.world_id} "
-                               "(missing, forged, expired or released)")
+            raise LeaseRefused(
+                f"no valid lease with that token on world {self.world_id} "
+                "(missing, forged, expired or released)"
+            )
         lease = active.lease
         if performer not in lease.agents:
             raise LeaseRefused(f"the lease of game {lease.game} is not for {performer!r}")

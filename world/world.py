@@ -35,7 +35,9 @@ class Backend(Protocol):
     @property
     def info(self) -> WorldInfo: ...
 
-    def observe(self, action: FloatArray, *, space: ActionSpace, rng: np.random.Generator) -> FloatArray:
+    def observe(
+        self, action: FloatArray, *, space: ActionSpace, rng: np.random.Generator
+    ) -> FloatArray:
         """Execute ``action`` and observe it; noise drawn from ``rng``."""
         ...
 
@@ -62,7 +64,13 @@ class World:
         self.leases.release(token)
 
     def execute(
-        self, action: FloatArray, *, space: ActionSpace, key: ExecutionKey, lease: str, performer: str
+        self,
+        action: FloatArray,
+        *,
+        space: ActionSpace,
+        key: ExecutionKey,
+        lease: str,
+        performer: str,
     ) -> FloatArray:
         """Execute ``action`` for ``performer`` under lease ``lease``; its observation.
 

@@ -1,0 +1,96 @@
+"""The observation noise of the kinematic world: what the vision pipeline would add.
+
+Three parts, after the paper's description of an uncontrolled set-up (section 2.2) and the
+errors measured for the pybullet vision path (design note 4: a frame-to-frame jitter plus a
+steady offset, the visible surface lying in front of the gripper centre):
+
+- ``offset``: one Gaussian offset per execution, shared by all its frames;
+- ``jitter``: an independent Gaussian error per frame;
+- ``drop_probability``: each interior frame is lost independently (matching failed).
+
+The first and last frames are never dropped. The arm is at rest in both, so an observer that
+starts and stops watching a still arm can wait for a frame it can match; keeping them also
+keeps every observation at two frames or more and keeps the endpoints that ``Sinv`` reads
+(only noise, no drop, moves them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from world.types import FloatArray
+
+
+def _as_float(name: str, value: object) -> float:
+    """``value`` as a float, or a ValueError naming the parameter."""
+    if isinstance(value, bool):  # float(True) would pass silently as 1.0
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Gaussian offset and jitter (standard deviations per axis, metres) and frame drops.
+
+    The defaults are provisional: a later task fits them to the pybullet vision pipeline.
+    They sit at the upper end of its first measurements (14-20 mm median error, 7-13 mm of it
+    frame-to-frame jitter): per axis, 10 mm of jitter and 8 mm of offset give a median 3-D
+    error of about 20 mm, of which the jitter alone is about 15 mm.
+
+    :meth:`apply` always draws the same numbers in the same order (offset, then jitter, then
+    drops) whatever the parameters, so two models given equal generators share their random
+    numbers: changing ``jitter`` does not change which frames drop.
+    """
+
+    jitter: float = 0.010
+    offset: float = 0.008
+    drop_probability: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("jitter", "offset"):
+            value = _as_float(name, getattr(self, name))
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"{name} is a standard deviation in metres and must be finite and >= 0,"
+                    f" got {value!r}"
+                )
+        p = _as_float("drop_probability", self.drop_probability)
+        if not (math.isfinite(p) and 0 <= p < 1):
+            raise ValueError(f"drop_probability must be in [0, 1), got {p!r}")
+
+    @classmethod
+    def none(cls) -> NoiseModel:
+        """A model that adds nothing and drops nothing."""
+        return cls(jitter=0.0, offset=0.0, drop_probability=0.0)
+
+    def apply(self, points: FloatArray, rng: np.random.Generator) -> FloatArray:
+        """A noisy copy ``(T', 3)`` of the clean observation ``points`` ``(T, 3)``, ``T' <= T``.
+
+        Interior frames are dropped independently; the first and last never are.
+        """
+        clean = np.asarray(points, dtype=np.float64)
+        if clean.ndim != 2 or clean.shape[1] != 3 or clean.shape[0] < 2:
+            raise ValueError(f"points need shape (T, 3) with T >= 2, got {clean.shape}")
+        count = clean.shape[0]
+        # One draw for both: row 0 is the execution's offset, the rest the frames' jitter.
+        normal = rng.standard_normal((count + 1, 3))
+        lost = rng.random(count - 2) < self.drop_probability
+        noisy = normal[1:]
+        noisy *= self.jitter
+        noisy += self.offset * normal[0]
+        noisy += clean
+        if not np.count_nonzero(lost):  # a fraction of .any()'s overhead on a short array
+            return noisy
+        keep = np.ones(count, dtype=bool)
+        keep[1:-1] = ~lost
+        return noisy[keep]
+
+
+#: The noise of a default world.
+DEFAULT_NOISE = NoiseModel()
