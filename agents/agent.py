@@ -92,6 +92,11 @@ class Agent:
         """This agent's name in the population."""
         return self._id
 
+    @property
+    def busy(self) -> bool:
+        """True while a game is under way."""
+        return self._game is not None
+
     # -- the steps of a game ------------------------------------------------------------
 
     def _begin(self, start: GameStart, role: Role) -> _Game:

@@ -7,9 +7,17 @@ import json
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from arbiter.config import ConfigError
-from arbiter.options import add_experiment_options, experiment_from_args
+from arbiter.config import WORLD_BACKENDS, ConfigError
+from arbiter.options import (
+    add_config_options,
+    add_experiment_options,
+    add_noise_options,
+    add_rule_options,
+    experiment_from_args,
+)
+from protocol.connection import add_connection_options, connection_from_args
 
 logger = logging.getLogger("imitation")
 
@@ -32,6 +40,85 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if summary.get("complete", True) else 130
 
 
+def _router(args: argparse.Namespace) -> int:
+    from arbiter.processes import run_router
+
+    return run_router(connection_from_args(args))
+
+
+def _world(args: argparse.Namespace) -> int:
+    from arbiter.processes import run_world
+
+    if args.backend is not None:
+        args.world = args.backend
+    return run_world(
+        connection_from_args(args), world_id=args.id, config=experiment_from_args(args)
+    )
+
+
+def _agent(args: argparse.Namespace) -> int:
+    from arbiter.processes import ids_from_args, run_agents
+
+    return run_agents(
+        connection_from_args(args),
+        agent_ids=ids_from_args(args),
+        config=experiment_from_args(args),
+        memory_dir=args.memory_dir,
+        memory_file=args.memory,
+        save_interval=args.save_interval,
+        timeout=args.timeout,
+    )
+
+
+def _arbiter(args: argparse.Namespace) -> int:
+    from arbiter.population import agent_ids
+    from arbiter.processes import run_arbiter
+
+    config = experiment_from_args(args)
+    agents = list(args.agent_id) if args.agent_id else agent_ids(config.agents)
+    if len(agents) != config.agents:
+        raise ConfigError(
+            f"--agent-id names {len(agents)} agents but the experiment has {config.agents}"
+        )
+    worlds = list(args.world_id) if args.world_id else [f"world-{i}" for i in range(args.worlds)]
+    return run_arbiter(
+        connection_from_args(args),
+        config=config,
+        agent_ids=agents,
+        world_ids=worlds,
+        out=args.out,
+        timeout=args.timeout,
+        join_timeout=args.join_timeout,
+    )
+
+
+def _up(args: argparse.Namespace) -> int:
+    from arbiter.up import up
+
+    config = experiment_from_args(args)
+    if args.worlds < 1:
+        raise ConfigError(f"--worlds must be at least 1, got {args.worlds}")
+    if args.count < 1:
+        raise ConfigError(f"--count must be at least 1, got {args.count}")
+    logger.info(
+        "up: %d agents, %d world(s), %d run(s) of %d games into %s",
+        config.agents,
+        args.worlds,
+        config.runs,
+        config.games,
+        args.out,
+    )
+    return up(
+        config,
+        worlds=args.worlds,
+        out=args.out,
+        per_process=args.count,
+        prefix=args.prefix,
+        timeout=args.timeout,
+        join_timeout=args.join_timeout,
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -50,6 +137,155 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_experiment_options(simulate, default_out="runs/simulate")
     simulate.set_defaults(handler=_simulate)
+
+    up = commands.add_parser(
+        "up",
+        help="run an experiment as real processes over a local Zenoh router (main job)",
+        description="Start an embedded Zenoh router on a free loopback port, the worlds, the "
+        "agents (each its own process) and the arbiter; stream progress; write the "
+        "same output folder as 'simulate'; stop everything on completion or Ctrl-C.",
+    )
+    add_experiment_options(up, default_out="runs/up")
+    up.add_argument(
+        "--worlds",
+        type=int,
+        default=1,
+        metavar="W",
+        help="worlds (arms), each playing one game at a time (default 1)",
+    )
+    up.add_argument(
+        "--count",
+        type=int,
+        default=1,
+        metavar="K",
+        help="agents per agent process (default 1: every agent its own process)",
+    )
+    up.add_argument("--prefix", default="imitation", help="key prefix of the experiment")
+    up.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for any one answer (default 10)",
+    )
+    up.add_argument(
+        "--join-timeout",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="seconds to wait for every process to join (default 300)",
+    )
+    up.set_defaults(handler=_up)
+
+    router = commands.add_parser(
+        "router",
+        help="a Zenoh router for the other processes",
+        description="A Zenoh router (a Python session in router mode).",
+    )
+    add_connection_options(router, default_mode="router")
+    router.set_defaults(handler=_router)
+
+    world = commands.add_parser(
+        "world",
+        help="serve a world (arm and stereo head)",
+        description="Serve one world: execute and observe for the "
+        "holder of a valid lease, and the world's info.",
+    )
+    world.add_argument("--id", required=True, help="the world's name, e.g. world-0")
+    world.add_argument("--backend", choices=WORLD_BACKENDS, help="world backend (kinematic)")
+    add_config_options(world)
+    add_noise_options(world)
+    add_connection_options(world)
+    world.set_defaults(handler=_world)
+
+    agent = commands.add_parser(
+        "agent",
+        help="serve one or more agents",
+        description="Serve agents, each with its own keys, liveliness token and category memory.",
+    )
+    agent.add_argument(
+        "--id",
+        action="append",
+        metavar="ID",
+        help="an agent's name, repeatable; with --count, the base of the names",
+    )
+    agent.add_argument(
+        "--count",
+        type=int,
+        metavar="N",
+        help="serve N agents BASE-0 ... BASE-(N-1) in this process",
+    )
+    agent.add_argument(
+        "--memory",
+        type=Path,
+        metavar="FILE",
+        help="the agent's memory file: loaded if present, saved atomically",
+    )
+    agent.add_argument(
+        "--memory-dir", type=Path, metavar="DIR", help="a memory file per agent in DIR (ID.msgpack)"
+    )
+    agent.add_argument(
+        "--save-interval",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="save the memory after a game at most every S seconds (default 1)",
+    )
+    agent.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the world's answer (default 10)",
+    )
+    add_config_options(agent)
+    add_rule_options(agent)
+    add_connection_options(agent)
+    agent.set_defaults(handler=_agent)
+
+    arbiter = commands.add_parser(
+        "arbiter",
+        help="drive an experiment over Zenoh",
+        description="Wait for the agents and worlds (liveliness), pair agents at random, grant "
+        "leases, drive the games, and write the same output folder as 'simulate'; "
+        "every window's measures are also published on PREFIX/results/window.",
+    )
+    add_experiment_options(arbiter, default_out="runs/arbiter")
+    arbiter.add_argument(
+        "--worlds",
+        type=int,
+        default=1,
+        metavar="W",
+        help="worlds world-0 ... world-(W-1) to wait for (default 1)",
+    )
+    arbiter.add_argument(
+        "--world-id",
+        action="append",
+        metavar="ID",
+        help="a world's name, repeatable (instead of --worlds)",
+    )
+    arbiter.add_argument(
+        "--agent-id",
+        action="append",
+        metavar="ID",
+        help="an agent's name, repeatable (default agent-0 ... agent-(N-1))",
+    )
+    arbiter.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for any one answer (default 10)",
+    )
+    arbiter.add_argument(
+        "--join-timeout",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="seconds to wait for the population to join (default 300)",
+    )
+    add_connection_options(arbiter)
+    arbiter.set_defaults(handler=_arbiter)
     return parser
 
 
@@ -66,6 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args))
     except ConfigError as exc:
         parser.exit(2, f"imitation {args.command}: configuration error: {exc}\n")
+    except (TimeoutError, ValueError, RuntimeError) as exc:
+        parser.exit(1, f"imitation {args.command}: error: {exc}\n")
     except KeyboardInterrupt:
         logger.warning("interrupted")
         return 130

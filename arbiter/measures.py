@@ -83,6 +83,10 @@ class WindowRecorder:
         self._count += 1
         self.last_game = record.game.game
 
+    def set_size(self, agent: str, size: int) -> None:
+        """Set an agent's size from outside a game (an agent that rejoined)."""
+        self._set(agent, size)
+
     def _set(self, agent: str, size: int) -> None:
         self._total += size - self.sizes.get(agent, 0)
         self.sizes[agent] = size

@@ -32,9 +32,9 @@ _PLACES: dict[str, tuple[str | None, str]] = {
 }
 
 
-def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str) -> None:
-    """Add the experiment options; every one defaults to "not given" so presets can apply."""
-    group = parser.add_argument_group("experiment")
+def add_config_options(parser: argparse.ArgumentParser) -> None:
+    """--config and --preset."""
+    group = parser.add_argument_group("configuration")
     group.add_argument(
         "--config",
         type=Path,
@@ -48,6 +48,36 @@ def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str)
         "(5 agents, same), fig12 (2 agents, initiator learns, motor space, "
         "100,000 games); explicit options override it",
     )
+
+
+def add_noise_options(parser: argparse.ArgumentParser) -> None:
+    """The world's observation noise."""
+    noise = parser.add_argument_group("observation noise (metres, per axis)")
+    noise.add_argument("--jitter", type=float, help="per-frame noise sd")
+    noise.add_argument("--offset", type=float, help="per-execution offset sd")
+    noise.add_argument("--drop-probability", type=float, help="probability a frame is lost")
+
+
+def add_rule_options(parser: argparse.ArgumentParser) -> None:
+    """The agents' update-rule parameters."""
+    game = parser.add_argument_group("update rules")
+    game.add_argument("--shift-factor", type=float, help="the shift factor s")
+    game.add_argument(
+        "--initiator-shift",
+        choices=INITIATOR_SHIFTS,
+        help="reading of fig. 11 in the initiator-learns game",
+    )
+    game.add_argument(
+        "--add-probability",
+        type=float,
+        help="probability of adding a random category after a game (0.02)",
+    )
+
+
+def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str) -> None:
+    """Add the experiment options; every one defaults to "not given" so presets can apply."""
+    add_config_options(parser)
+    group = parser.add_argument_group("experiment")
     group.add_argument("--agents", type=int, metavar="N", help="population size (default 2)")
     group.add_argument("--games", type=int, metavar="G", help="games per run (default 10000)")
     group.add_argument("--runs", type=int, metavar="R", help="independent runs (default 1)")
@@ -80,22 +110,8 @@ def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str)
         metavar="DIR",
         help=f"output folder (default {default_out})",
     )
-    noise = parser.add_argument_group("observation noise (metres)")
-    noise.add_argument("--jitter", type=float, help="per-frame noise sd")
-    noise.add_argument("--offset", type=float, help="per-execution offset sd")
-    noise.add_argument("--drop-probability", type=float, help="probability a frame is lost")
-    game = parser.add_argument_group("update rules")
-    game.add_argument("--shift-factor", type=float, help="the shift factor s")
-    game.add_argument(
-        "--initiator-shift",
-        choices=INITIATOR_SHIFTS,
-        help="reading of fig. 11 in the initiator-learns game",
-    )
-    game.add_argument(
-        "--add-probability",
-        type=float,
-        help="probability of adding a random category after a game (0.02)",
-    )
+    add_noise_options(parser)
+    add_rule_options(parser)
 
 
 def experiment_from_args(args: argparse.Namespace) -> ExperimentConfig:
@@ -109,5 +125,8 @@ def experiment_from_args(args: argparse.Namespace) -> ExperimentConfig:
             overrides[key] = value
         else:
             overrides.setdefault(table, {})[key] = value
-    file_values = load_toml(args.config) if args.config is not None else None
-    return resolve(preset=args.preset, file_values=file_values, overrides=overrides)
+    config_file = getattr(args, "config", None)
+    file_values = load_toml(config_file) if config_file is not None else None
+    return resolve(
+        preset=getattr(args, "preset", None), file_values=file_values, overrides=overrides
+    )

@@ -1,0 +1,87 @@
+"""An agent in another process, reached through Zenoh queries: the same port as :class:`Agent`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol.keys import Keys
+from protocol.messages import GameId, GameStart, Performance
+from protocol.rpc import call
+from protocol.wire import array_field, field, game_id_to_wire, start_to_wire
+from world.types import FloatArray
+
+
+class RemoteAgent:
+    """The arbiter's proxy of one agent process (implements :class:`protocol.ports.AgentPort`)."""
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, agent_id: str, *, timeout: float = 10.0
+    ) -> None:
+        self._session = session
+        self._keys = keys
+        self._id = agent_id
+        self.timeout = timeout
+
+    @property
+    def agent_id(self) -> str:
+        """The agent's name."""
+        return self._id
+
+    def _call(self, operation: str, body: dict[str, Any]) -> dict[str, Any]:
+        return call(
+            self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
+        )
+
+    @staticmethod
+    def _performance(reply: dict[str, Any]) -> Performance:
+        if reply.get("observation") is None:
+            return Performance(None)
+        return Performance(array_field(reply, "observation", width=3))
+
+    def initiate(self, start: GameStart) -> Performance:
+        """As initiator: perform a category (or add one)."""
+        return self._performance(self._call("initiate", {"start": start_to_wire(start)}))
+
+    def imitate(self, start: GameStart, observation: FloatArray) -> Performance:
+        """As imitator: categorise and perform."""
+        body = {"start": start_to_wire(start), "observation": np.asarray(observation)}
+        return self._performance(self._call("imitate", body))
+
+    def judge(self, game: GameId, observation: FloatArray) -> bool:
+        """As initiator: was the imitation recognised as the category performed?"""
+        body = {"id": game_id_to_wire(game), "observation": np.asarray(observation)}
+        return bool(field(self._call("judge", body), "success", "bool"))
+
+    def conclude(self, game: GameId, *, success: bool) -> int:
+        """Stage the outcome's updates; the staged repertoire size."""
+        reply = self._call("conclude", {"id": game_id_to_wire(game), "success": success})
+        return int(field(reply, "size", "int"))
+
+    def commit(self, game: GameId) -> None:
+        """Keep the staged game."""
+        self._call("commit", {"id": game_id_to_wire(game)})
+
+    def abort(self, game: GameId) -> None:
+        """Drop the staged game."""
+        self._call("abort", {"id": game_id_to_wire(game)})
+
+    def repertoire(self) -> FloatArray:
+        """The kept categories' actions."""
+        reply = self._call("repertoire", {})
+        value = field(reply, "actions", "array")
+        return np.asarray(value, dtype=np.float64)
+
+    def size(self) -> int:
+        """The number of kept categories."""
+        return int(field(self._call("size", {}), "size", "int"))
+
+    def reset(self, run: int) -> None:
+        """Empty the memory for run ``run``."""
+        self._call("reset", {"run": run})
+
+    def status(self) -> dict[str, Any]:
+        """Run, size and whether a game is under way."""
+        return self._call("status", {})

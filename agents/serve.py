@@ -1,0 +1,184 @@
+"""``imitation agent``: agents served over Zenoh, each with its own keys, token and memory.
+
+Each agent is its own participant: its own queryable ``{prefix}/agent/{id}/*``, its own
+liveliness token, its own memory file, and its own service thread, even when several agents
+share one host process (``--count``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from agents.agent import Agent
+from agents.params import GameParams
+from agents.persistence import load_memory, save_memory
+from protocol.keys import Keys, check_name
+from protocol.rpc import Service
+from protocol.wire import array_field, field, game_id_from_wire, start_from_wire
+from world.remote import WorldDirectory
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class _Persistence:
+    path: Path
+    interval: float
+    last: float = 0.0
+
+
+class AgentService:
+    """One agent served under its keys; its memory saved after commits, at most every
+    ``save_interval`` seconds (and on close), so a file always holds a whole committed game."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        agent_id: str,
+        *,
+        params: GameParams,
+        memory_file: Path | None = None,
+        save_interval: float = 1.0,
+        timeout: float = 10.0,
+    ) -> None:
+        check_name(agent_id, "agent id")
+        self._persistence = (
+            _Persistence(memory_file, save_interval) if memory_file is not None else None
+        )
+        self.agent = Agent(
+            agent_id,
+            params=params,
+            worlds=WorldDirectory(session, keys, timeout=timeout),
+            on_commit=self._committed,
+        )
+        if memory_file is not None and memory_file.exists():
+            run, memory = load_memory(memory_file, agent_id=agent_id)
+            self.agent.memory, self.agent.run = memory, run
+            logger.info(
+                "%s resumed run %d with %d categories from %s",
+                agent_id,
+                run,
+                len(memory),
+                memory_file,
+            )
+        handlers = {
+            "initiate": self._initiate,
+            "imitate": self._imitate,
+            "judge": self._judge,
+            "conclude": self._conclude,
+            "commit": self._commit,
+            "abort": self._abort,
+            "repertoire": lambda _body: {"actions": self.agent.repertoire()},
+            "size": lambda _body: {"size": self.agent.size()},
+            "reset": self._reset,
+            "status": lambda _body: {
+                "run": self.agent.run,
+                "size": self.agent.size(),
+                "busy": self.agent.busy,
+            },
+        }
+        self._service = Service(
+            session, keys.agent(agent_id).rsplit("/", 1)[0], handlers, name=agent_id
+        )
+        self._token = session.liveliness().declare_token(keys.alive("agent", agent_id))
+
+    def _initiate(self, body: dict[str, Any]) -> dict[str, Any]:
+        start = start_from_wire(field(body, "start", "map"))
+        return {"observation": self.agent.initiate(start).observation}
+
+    def _imitate(self, body: dict[str, Any]) -> dict[str, Any]:
+        start = start_from_wire(field(body, "start", "map"))
+        observation = array_field(body, "observation", width=3)
+        return {"observation": self.agent.imitate(start, observation).observation}
+
+    def _judge(self, body: dict[str, Any]) -> dict[str, Any]:
+        game = game_id_from_wire(field(body, "id", "map"))
+        return {"success": self.agent.judge(game, array_field(body, "observation", width=3))}
+
+    def _conclude(self, body: dict[str, Any]) -> dict[str, Any]:
+        game = game_id_from_wire(field(body, "id", "map"))
+        return {"size": self.agent.conclude(game, success=field(body, "success", "bool"))}
+
+    def _commit(self, body: dict[str, Any]) -> dict[str, Any]:
+        self.agent.commit(game_id_from_wire(field(body, "id", "map")))
+        return {}
+
+    def _abort(self, body: dict[str, Any]) -> dict[str, Any]:
+        self.agent.abort(game_id_from_wire(field(body, "id", "map")))
+        return {}
+
+    def _reset(self, body: dict[str, Any]) -> dict[str, Any]:
+        self.agent.reset(field(body, "run", "int"))
+        self._save(force=True)
+        return {}
+
+    def _committed(self, _agent: Agent) -> None:
+        self._save(force=False)
+
+    def _save(self, *, force: bool) -> None:
+        persistence = self._persistence
+        if persistence is None:
+            return
+        now = time.monotonic()
+        if force or now - persistence.last >= persistence.interval:
+            save_memory(
+                persistence.path,
+                agent_id=self.agent.agent_id,
+                run=self.agent.run,
+                memory=self.agent.memory,
+            )
+            persistence.last = now
+
+    def close(self) -> None:
+        """Leave: withdraw the token, stop serving, save the memory."""
+        self._token.undeclare()
+        self._service.close()
+        self._save(force=True)
+
+
+def memory_path(
+    directory: Path | None, file: Path | None, agent_id: str, count: int
+) -> Path | None:
+    """Where agent ``agent_id`` keeps its memory: ``--memory FILE`` (one agent) or a file
+    per agent in ``--memory-dir``."""
+    if file is not None:
+        if count != 1:
+            raise ValueError("--memory names one file; use --memory-dir for several agents")
+        return file
+    if directory is not None:
+        return directory / f"{agent_id}.msgpack"
+    return None
+
+
+def serve_agents(
+    session: zenoh.Session,
+    keys: Keys,
+    agent_ids: Sequence[str],
+    *,
+    params: GameParams,
+    memory_dir: Path | None,
+    memory_file: Path | None,
+    save_interval: float,
+    timeout: float,
+) -> list[AgentService]:
+    """Start serving every agent of ``agent_ids``."""
+    return [
+        AgentService(
+            session,
+            keys,
+            agent_id,
+            params=params,
+            memory_file=memory_path(memory_dir, memory_file, agent_id, len(agent_ids)),
+            save_interval=save_interval,
+            timeout=timeout,
+        )
+        for agent_id in agent_ids
+    ]

@@ -1,0 +1,187 @@
+"""``imitation up``: a whole population on this machine as real processes over loopback.
+
+Starts an embedded Zenoh router on a free loopback port, the worlds, the agents and the
+arbiter, each its own OS process started as a new program (never forked from a process with
+an open session); streams the arbiter's progress, and on completion, failure or Ctrl-C stops
+every process it started.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from arbiter.config import ExperimentConfig, as_dict, to_toml
+from arbiter.population import agent_ids
+
+logger = logging.getLogger(__name__)
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def wait_for_port(port: int, *, timeout: float, process: subprocess.Popen[bytes]) -> None:
+    """Wait until something listens on 127.0.0.1:``port``; RuntimeError if it never does."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"the router exited with code {process.returncode} before listening")
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise RuntimeError(f"the router did not listen on 127.0.0.1:{port} within {timeout} s")
+
+
+class Launcher:
+    """The processes of one population, stopped together."""
+
+    def __init__(self) -> None:
+        self.processes: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        """Start ``imitation`` with ``argv`` as a new program in its own process group, so a
+        Ctrl-C reaches only this launcher, which then stops everyone in order."""
+        command = [sys.executable, "-m", "arbiter.cli", *argv]
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, start_new_session=True)
+        self.processes.append((name, process))
+        return process
+
+    def stop_all(self, *, grace: float = 10.0) -> list[str]:
+        """SIGTERM every process still running (last started first), then SIGKILL stragglers.
+
+        Returns the names of those that had to be killed.
+        """
+        for _name, process in reversed(self.processes):
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace
+        killed = []
+        for name, process in reversed(self.processes):
+            try:
+                process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+                killed.append(name)
+        return killed
+
+
+def up(
+    config: ExperimentConfig,
+    *,
+    worlds: int,
+    out: Path,
+    per_process: int = 1,
+    prefix: str = "imitation",
+    timeout: float = 10.0,
+    join_timeout: float = 120.0,
+) -> int:
+    """Run the experiment on a local population; the arbiter's exit code."""
+    from agents.dtw import warm_up
+
+    warm_up()  # compile the DTW kernels once into numba's cache, before many processes load it
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_loopback_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    names = agent_ids(config.agents)
+    world_names = [f"world-{i}" for i in range(worlds)]
+    launcher = Launcher()
+    with tempfile.TemporaryDirectory(prefix="imitation-up-") as scratch:
+        config_file = Path(scratch) / "experiment.toml"
+        config_file.write_text(to_toml(as_dict(config)))
+        common = ["--connect", endpoint, "--prefix", prefix, "--config", str(config_file)]
+        interrupted = False
+        code = 1
+        try:
+            router = launcher.start("router", ["router", "--listen", endpoint])
+            wait_for_port(port, timeout=30, process=router)
+            for name in world_names:
+                launcher.start(name, ["world", "--id", name, *common])
+            groups = math.ceil(len(names) / per_process)
+            for g in range(groups):
+                chunk = names[g * per_process : (g + 1) * per_process]
+                ids = [arg for name in chunk for arg in ("--id", name)]
+                launcher.start(
+                    f"agents-{g}",
+                    [
+                        "agent",
+                        *ids,
+                        "--memory-dir",
+                        str(out / "memory"),
+                        "--timeout",
+                        str(timeout),
+                        *common,
+                    ],
+                )
+            arbiter = launcher.start(
+                "arbiter",
+                [
+                    "arbiter",
+                    "--agents",
+                    str(config.agents),
+                    "--worlds",
+                    str(worlds),
+                    "--out",
+                    str(out),
+                    "--timeout",
+                    str(timeout),
+                    "--join-timeout",
+                    str(join_timeout),
+                    *common,
+                ],
+            )
+            logger.info(
+                "started a router on %s, %d world(s), %d agent(s) in %d process(es) and "
+                "the arbiter (pid %d)",
+                endpoint,
+                worlds,
+                len(names),
+                groups,
+                arbiter.pid,
+            )
+            while (status := arbiter.poll()) is None:
+                if router.poll() is not None:
+                    logger.error("the router exited; stopping")
+                    break
+                time.sleep(0.2)
+            code = status if status is not None else 1
+        except KeyboardInterrupt:
+            interrupted = True
+            logger.warning("interrupted: stopping the arbiter first so it writes what it has")
+            arbiter_process = next((p for n, p in launcher.processes if n == "arbiter"), None)
+            if arbiter_process is not None and arbiter_process.poll() is None:
+                arbiter_process.send_signal(signal.SIGTERM)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    arbiter_process.wait(timeout=timeout + 20)
+        finally:
+            killed = launcher.stop_all()
+            if killed:
+                logger.warning("had to kill %s", ", ".join(killed))
+            else:
+                logger.info("every process stopped cleanly")
+    return 130 if interrupted else code
+
+
+def rss_of(pid: int) -> int:
+    """Resident memory of a process in bytes (Linux)."""
+    with open(f"/proc/{pid}/status") as status:
+        for line in status:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+__all__ = ["Launcher", "free_loopback_port", "rss_of", "up", "wait_for_port"]

@@ -1,0 +1,142 @@
+"""How a process joins the Zenoh network: one set of options for every command.
+
+Every configuration built here disables multicast scouting and names its endpoints, so a
+process only talks where it is told to; a router left to itself would listen on every
+interface, so the default endpoint is loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from protocol.keys import DEFAULT_PREFIX, Keys
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("client", "peer", "router")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Connection:
+    """Where and how to join the network, and the experiment's key prefix."""
+
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: Path | None = None
+    prefix: str = DEFAULT_PREFIX
+    #: the link lease in milliseconds: how soon a hung peer is noticed (zenoh's default: 10 s)
+    lease_ms: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown zenoh mode {self.mode!r}; expected one of {MODES}")
+        Keys(self.prefix)  # validates the prefix
+
+    @property
+    def keys(self) -> Keys:
+        """The key expressions under this connection's prefix."""
+        return Keys(self.prefix)
+
+    def zenoh_config(self) -> zenoh.Config:
+        """The Zenoh configuration: the file if given, then these options over it."""
+        if self.config_file is not None:
+            config = zenoh.Config.from_file(str(self.config_file))
+        else:
+            config = zenoh.Config()
+        config.insert_json5("mode", json.dumps(self.mode))
+        connect = list(self.connect)
+        listen = list(self.listen)
+        if self.config_file is None:
+            if self.mode == "router" and not listen:
+                listen = [DEFAULT_ENDPOINT]
+            if self.mode != "router" and not connect:
+                connect = [DEFAULT_ENDPOINT]
+        if connect:
+            config.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(listen))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        if self.lease_ms is not None:
+            config.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+            config.insert_json5("transport/link/tx/keep_alive", json.dumps(4))
+        return config
+
+    def open(self) -> zenoh.Session:
+        """Open a session (close it with ``with`` or ``close()``)."""
+        return zenoh.open(self.zenoh_config())
+
+    def args(self) -> list[str]:
+        """These options as command-line arguments, for starting another process."""
+        out = ["--mode", self.mode, "--prefix", self.prefix]
+        for endpoint in self.connect:
+            out += ["--connect", endpoint]
+        for endpoint in self.listen:
+            out += ["--listen", endpoint]
+        if self.config_file is not None:
+            out += ["--zenoh-config", str(self.config_file)]
+        if self.lease_ms is not None:
+            out += ["--lease-ms", str(self.lease_ms)]
+        return out
+
+
+def add_connection_options(
+    parser: argparse.ArgumentParser, *, default_mode: str = "client"
+) -> None:
+    """The connection options shared by every networked command."""
+    group = parser.add_argument_group("zenoh connection")
+    group.add_argument(
+        "--mode",
+        choices=MODES,
+        default=default_mode,
+        help=f"zenoh session mode (default {default_mode})",
+    )
+    group.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default {DEFAULT_ENDPOINT} for "
+        "clients and peers)",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on, repeatable (default {DEFAULT_ENDPOINT} for a router)",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        help="a Zenoh JSON5 config file; the options above override it, and "
+        "multicast scouting is always off",
+    )
+    group.add_argument(
+        "--prefix",
+        default=DEFAULT_PREFIX,
+        help=f"key prefix of the experiment (default {DEFAULT_PREFIX!r})",
+    )
+    group.add_argument(
+        "--lease-ms",
+        type=int,
+        metavar="MS",
+        help="link lease: a hung peer is noticed after about this long",
+    )
+
+
+def connection_from_args(args: argparse.Namespace) -> Connection:
+    """The connection the options describe."""
+    return Connection(
+        mode=args.mode,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        config_file=args.zenoh_config,
+        prefix=args.prefix,
+        lease_ms=args.lease_ms,
+    )

@@ -1,0 +1,79 @@
+"""Key expressions of one experiment, all under a configurable prefix.
+
+Two experiments with different prefixes share a router without seeing each other's keys.
+
+- ``{prefix}/agent/{id}/{operation}``: an agent's queryable (initiate, imitate, ...);
+- ``{prefix}/world/{id}/{operation}``: a world's queryable (info, execute, grant, release);
+- ``{prefix}/alive/agent/{id}``, ``{prefix}/alive/world/{id}``, ``{prefix}/alive/arbiter``:
+  liveliness tokens;
+- ``{prefix}/results/window``: every closed measurement window, published by the arbiter;
+- ``{prefix}/results/event``: run-level events (run started, game voided, run finished).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+DEFAULT_PREFIX = "imitation"
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_name(name: str, what: str) -> str:
+    """``name`` if it is a valid single key chunk (letters, digits, ``_.-``); else ValueError."""
+    if not _NAME.match(name):
+        raise ValueError(
+            f"{what} {name!r} must be letters, digits, '_', '.' or '-' (one key chunk)"
+        )
+    return name
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions under one prefix."""
+
+    prefix: str = DEFAULT_PREFIX
+
+    def __post_init__(self) -> None:
+        chunks = self.prefix.split("/")
+        if not self.prefix or any(not _NAME.match(chunk) for chunk in chunks):
+            raise ValueError(
+                f"prefix {self.prefix!r} must be '/'-separated chunks of letters, "
+                "digits, '_', '.' or '-' (no wildcards)"
+            )
+
+    def agent(self, agent_id: str, operation: str = "*") -> str:
+        """An agent's queryable key (``*`` for all its operations)."""
+        return f"{self.prefix}/agent/{agent_id}/{operation}"
+
+    def world(self, world_id: str, operation: str = "*") -> str:
+        """A world's queryable key (``*`` for all its operations)."""
+        return f"{self.prefix}/world/{world_id}/{operation}"
+
+    def alive(self, kind: str, name: str | None = None) -> str:
+        """A liveliness key; with no name, the pattern matching every participant of ``kind``."""
+        if kind == "arbiter":
+            return f"{self.prefix}/alive/arbiter"
+        return f"{self.prefix}/alive/{kind}/{name if name is not None else '*'}"
+
+    def parse_alive(self, key: str) -> tuple[str, str] | None:
+        """(kind, name) of a liveliness key under this prefix, or None."""
+        head = f"{self.prefix}/alive/"
+        if not key.startswith(head):
+            return None
+        rest = key[len(head) :].split("/")
+        if rest == ["arbiter"]:
+            return ("arbiter", "arbiter")
+        if len(rest) == 2 and rest[0] in ("agent", "world"):
+            return (rest[0], rest[1])
+        return None
+
+    @property
+    def windows(self) -> str:
+        """Where the arbiter publishes each closed window."""
+        return f"{self.prefix}/results/window"
+
+    @property
+    def events(self) -> str:
+        """Where the arbiter publishes run events."""
+        return f"{self.prefix}/results/event"

@@ -1,0 +1,62 @@
+"""``imitation world``: a world served over Zenoh, under its keys and liveliness token."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import zenoh
+
+from protocol.errors import BadRequest
+from protocol.keys import Keys, check_name
+from protocol.rpc import Service
+from protocol.wire import field, info_to_wire, key_from_wire, lease_from_wire
+from world.types import ACTION_SPACES
+from world.world import World
+
+logger = logging.getLogger(__name__)
+
+
+class WorldService:
+    """Serves info, execute (for lease holders), grant and release of one world."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, world: World) -> None:
+        self.world = world
+        world_id = check_name(world.info().world_id, "world id")
+        handlers = {
+            "info": lambda _body: info_to_wire(world.info()),
+            "execute": self._execute,
+            "grant": self._grant,
+            "release": self._release,
+        }
+        self._service = Service(
+            session, keys.world(world_id).rsplit("/", 1)[0], handlers, name=world_id
+        )
+        self._token = session.liveliness().declare_token(keys.alive("world", world_id))
+
+    def _grant(self, body: dict[str, Any]) -> dict[str, Any]:
+        self.world.grant(lease_from_wire(field(body, "lease", "map")))
+        return {}
+
+    def _release(self, body: dict[str, Any]) -> dict[str, Any]:
+        self.world.release(field(body, "token", "str"))
+        return {}
+
+    def _execute(self, body: dict[str, Any]) -> dict[str, Any]:
+        space = field(body, "space", "str")
+        if space not in ACTION_SPACES:
+            raise BadRequest(f"unknown action space {space!r}; expected one of {ACTION_SPACES}")
+        action = field(body, "action", "array")
+        observation = self.world.execute(
+            action,
+            space=space,
+            key=key_from_wire(field(body, "key", "map")),
+            lease=field(body, "lease", "str"),
+            performer=field(body, "performer", "str"),
+        )
+        return {"observation": observation}
+
+    def close(self) -> None:
+        """Leave: withdraw the token and stop serving."""
+        self._token.undeclare()
+        self._service.close()
