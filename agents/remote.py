@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -9,9 +10,16 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import GameId, GameStart, Performance
-from protocol.rpc import call
+from protocol.rpc import Pending, call, submit
 from protocol.wire import array_field, field, game_id_to_wire, start_to_wire
 from world.types import FloatArray
+
+
+class _Later:
+    """A started call; ``wait()`` returns its result or raises its error."""
+
+    def __init__(self, wait: Callable[[], Any]) -> None:
+        self.wait = wait
 
 
 class RemoteAgent:
@@ -32,6 +40,11 @@ class RemoteAgent:
 
     def _call(self, operation: str, body: dict[str, Any]) -> dict[str, Any]:
         return call(
+            self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
+        )
+
+    def _submit(self, operation: str, body: dict[str, Any]) -> Pending:
+        return submit(
             self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
         )
 
@@ -63,6 +76,16 @@ class RemoteAgent:
     def commit(self, game: GameId) -> None:
         """Keep the staged game."""
         self._call("commit", {"id": game_id_to_wire(game)})
+
+    def conclude_later(self, game: GameId, *, success: bool) -> _Later:
+        """Start conclude; ``wait()`` gives the staged size."""
+        pending = self._submit("conclude", {"id": game_id_to_wire(game), "success": success})
+        return _Later(lambda: int(field(pending.result(), "size", "int")))
+
+    def commit_later(self, game: GameId) -> _Later:
+        """Start commit."""
+        pending = self._submit("commit", {"id": game_id_to_wire(game)})
+        return _Later(pending.result)
 
     def abort(self, game: GameId) -> None:
         """Drop the staged game."""

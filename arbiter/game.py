@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import secrets
 from dataclasses import dataclass
+from typing import Any
 
 from protocol.errors import GameError
 from protocol.messages import GameId, GameStart, Lease, Role, Variant
@@ -45,6 +46,25 @@ def new_lease(*, world_id: str, game: GameId, agents: tuple[str, ...], duration:
     """A lease with a fresh unguessable token (not from the run's generators: it is no draw of
     the experiment, and must not be predictable from the seed)."""
     return Lease(secrets.token_hex(16), world_id, game, agents, duration)
+
+
+def _together(agents: list[AgentPort], step: str, game: GameId, **options: Any) -> list[Any]:
+    """Do one step on every participant; at once where the ports can start it without waiting
+    (remote agents), which saves a round trip. Every started step is waited for, even after an
+    error, so none is left under way; the first error is raised."""
+    if len(agents) > 1 and all(hasattr(agent, f"{step}_later") for agent in agents):
+        started = [getattr(agent, f"{step}_later")(game, **options) for agent in agents]
+        results: list[Any] = []
+        failure: BaseException | None = None
+        for later in started:
+            try:
+                results.append(later.wait())
+            except (GameError, OSError, TimeoutError) as exc:
+                failure = failure or exc
+        if failure is not None:
+            raise failure
+        return results
+    return [getattr(agent, step)(game, **options) for agent in agents]
 
 
 def play_game(
@@ -85,9 +105,8 @@ def play_game(
             imitation = imitator.imitate(start(Role.IMITATOR, initiator), shown.observation)
             if imitation.observation is not None:
                 success = initiator.judge(game, imitation.observation)
-        sizes = [agent.conclude(game, success=success) for agent in begun]
-        for agent in begun:
-            agent.commit(game)
+        sizes = [int(size) for size in _together(begun, "conclude", game, success=success)]
+        _together(begun, "commit", game)
     except (GameError, OSError, TimeoutError) as exc:
         for agent in begun:
             try:

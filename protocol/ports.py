@@ -97,3 +97,22 @@ class AgentPort(Protocol):
     def reset(self, run: int) -> None:
         """Empty the memory for a new run."""
         ...
+
+
+class Later(Protocol):
+    """A call under way: ``wait()`` returns its result or raises its error."""
+
+    def wait(self) -> object: ...
+
+
+class ConcurrentAgentPort(AgentPort, Protocol):
+    """An agent port that can start a step without waiting for it (a remote agent), so the
+    driver can overlap the two participants' independent steps."""
+
+    def conclude_later(self, game: GameId, *, success: bool) -> Later:
+        """Start :meth:`conclude`."""
+        ...
+
+    def commit_later(self, game: GameId) -> Later:
+        """Start :meth:`commit`."""
+        ...

@@ -76,6 +76,32 @@ class Service:
         self._worker.join(timeout=5)
 
 
+class Pending:
+    """A query sent and not yet answered; :meth:`result` waits for its reply."""
+
+    def __init__(
+        self, session: zenoh.Session, key: str, body: dict[str, Any], *, timeout: float
+    ) -> None:
+        self.key = key
+        self.timeout = timeout
+        self._replies = session.get(key, payload=encode(body), timeout=timeout)
+
+    def result(self) -> dict[str, Any]:
+        """The reply's body; the remote GameError, or PeerGone when nobody answered in time."""
+        for reply in self._replies:
+            if reply.ok is not None:
+                return decode_reply(reply.ok.payload.to_bytes())
+            if reply.err is not None:
+                decode_reply(reply.err.payload.to_bytes())  # raises the reported error
+            raise GameError(f"{self.key} answered with an error that has no code")
+        raise PeerGone(f"no answer from {self.key} within {self.timeout:g} s")
+
+
+def submit(session: zenoh.Session, key: str, body: dict[str, Any], *, timeout: float) -> Pending:
+    """Send ``body`` to the queryable ``key`` without waiting: several can be under way at once."""
+    return Pending(session, key, body, timeout=timeout)
+
+
 def call(
     session: zenoh.Session, key: str, body: dict[str, Any], *, timeout: float
 ) -> dict[str, Any]:
@@ -83,11 +109,4 @@ def call(
 
     Raises the remote participant's GameError, or PeerGone when nobody answered in time.
     """
-    replies = session.get(key, payload=encode(body), timeout=timeout)
-    for reply in replies:
-        if reply.ok is not None:
-            return decode_reply(reply.ok.payload.to_bytes())
-        if reply.err is not None:
-            decode_reply(reply.err.payload.to_bytes())  # raises the reported error
-        raise GameError(f"{key} answered with an error that has no code")
-    raise PeerGone(f"no answer from {key} within {timeout:g} s")
+    return submit(session, key, body, timeout=timeout).result()
