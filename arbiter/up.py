@@ -9,6 +9,7 @@ every process it started.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import math
 import signal
@@ -59,23 +60,31 @@ class Launcher:
         self.processes.append((name, process))
         return process
 
-    def stop_all(self, *, grace: float = 10.0) -> list[str]:
-        """SIGTERM every process still running (last started first), then SIGKILL stragglers.
+    def stop_all(self, *, grace: float = 15.0) -> list[str]:
+        """Stop every process still running: the arbiter, then the agents and worlds, the
+        router last (a session closes cleanly only while its router is there). Each group gets
+        SIGTERM and ``grace`` seconds; stragglers get SIGKILL.
 
         Returns the names of those that had to be killed.
         """
-        for _name, process in reversed(self.processes):
-            if process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace
+        groups = [
+            [(n, p) for n, p in self.processes if n == "arbiter"],
+            [(n, p) for n, p in self.processes if n not in ("arbiter", "router")],
+            [(n, p) for n, p in self.processes if n == "router"],
+        ]
         killed = []
-        for name, process in reversed(self.processes):
-            try:
-                process.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-                killed.append(name)
+        for group in groups:
+            for _name, process in group:
+                if process.poll() is None:
+                    process.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + grace
+            for name, process in group:
+                try:
+                    process.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+                    killed.append(name)
         return killed
 
 
@@ -158,6 +167,7 @@ def up(
                     break
                 time.sleep(0.2)
             code = status if status is not None else 1
+            _report_memory(launcher, out, per_process=per_process)
         except KeyboardInterrupt:
             interrupted = True
             logger.warning("interrupted: stopping the arbiter first so it writes what it has")
@@ -173,6 +183,23 @@ def up(
             else:
                 logger.info("every process stopped cleanly")
     return 130 if interrupted else code
+
+
+def _report_memory(launcher: Launcher, out: Path, *, per_process: int) -> None:
+    """Log and write (``processes.json``) the resident memory of every process still running."""
+    rss = {name: rss_of(p.pid) for name, p in launcher.processes if p.poll() is None}
+    agents = [v for k, v in rss.items() if k.startswith("agents-")]
+    if agents:
+        per_agent = sum(agents) / len(agents) / per_process
+        logger.info(
+            "resident memory: %.0f MiB per agent process, %.1f MiB per agent (%d per process)",
+            sum(agents) / len(agents) / 2**20,
+            per_agent / 2**20,
+            per_process,
+        )
+    (out / "processes.json").write_text(
+        json.dumps({"rss_bytes": rss, "agents_per_process": per_process}, indent=2)
+    )
 
 
 def rss_of(pid: int) -> int:
