@@ -97,6 +97,16 @@ class Agent:
         """True while a game is under way."""
         return self._game is not None
 
+    @property
+    def staged(self) -> GameId | None:
+        """The game under way, if any."""
+        return self._game.start.game if self._game is not None else None
+
+    @property
+    def concluded(self) -> bool:
+        """True when the game under way is concluded and waits for its commit."""
+        return self._game is not None and self._game.concluded
+
     # -- the steps of a game ------------------------------------------------------------
 
     def _begin(self, start: GameStart, role: Role) -> _Game:

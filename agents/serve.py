@@ -21,7 +21,13 @@ from agents.params import GameParams
 from agents.persistence import load_memory, save_memory
 from protocol.keys import Keys, check_name
 from protocol.rpc import Service
-from protocol.wire import array_field, field, game_id_from_wire, start_from_wire
+from protocol.wire import (
+    array_field,
+    field,
+    game_id_from_wire,
+    game_id_to_wire,
+    start_from_wire,
+)
 from world.remote import WorldDirectory
 
 logger = logging.getLogger(__name__)
@@ -79,11 +85,7 @@ class AgentService:
             "repertoire": lambda _body: {"actions": self.agent.repertoire()},
             "size": lambda _body: {"size": self.agent.size()},
             "reset": self._reset,
-            "status": lambda _body: {
-                "run": self.agent.run,
-                "size": self.agent.size(),
-                "busy": self.agent.busy,
-            },
+            "status": self._status,
         }
         self._service = Service(
             session, keys.agent(agent_id).rsplit("/", 1)[0], handlers, name=agent_id
@@ -114,6 +116,16 @@ class AgentService:
     def _abort(self, body: dict[str, Any]) -> dict[str, Any]:
         self.agent.abort(game_id_from_wire(field(body, "id", "map")))
         return {}
+
+    def _status(self, _body: dict[str, Any]) -> dict[str, Any]:
+        staged = self.agent.staged
+        return {
+            "run": self.agent.run,
+            "size": self.agent.size(),
+            "busy": staged is not None,
+            "game": game_id_to_wire(staged) if staged is not None else None,
+            "concluded": self.agent.concluded,
+        }
 
     def _reset(self, body: dict[str, Any]) -> dict[str, Any]:
         self.agent.reset(field(body, "run", "int"))

@@ -74,7 +74,17 @@ def _arbiter(args: argparse.Namespace) -> int:
     from arbiter.population import agent_ids
     from arbiter.processes import run_arbiter
 
-    config = experiment_from_args(args)
+    if args.resume is not None:
+        from arbiter.config import load_toml, resolve
+
+        if not (args.resume / "config.toml").exists():
+            raise ConfigError(f"{args.resume} has no config.toml to resume from")
+        saved = load_toml(args.resume / "config.toml")
+        saved.pop("package_version", None)
+        config = resolve(file_values=saved)
+        args.out = args.resume
+    else:
+        config = experiment_from_args(args)
     agents = list(args.agent_id) if args.agent_id else agent_ids(config.agents)
     if len(agents) != config.agents:
         raise ConfigError(
@@ -89,6 +99,7 @@ def _arbiter(args: argparse.Namespace) -> int:
         out=args.out,
         timeout=args.timeout,
         join_timeout=args.join_timeout,
+        resume=args.resume is not None,
     )
 
 
@@ -276,6 +287,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=10.0,
         metavar="S",
         help="seconds to wait for any one answer (default 10)",
+    )
+    arbiter.add_argument(
+        "--resume",
+        type=Path,
+        metavar="OUT",
+        help="continue the experiment whose output folder (config.toml and journal.csv) is "
+        "OUT, after the arbiter was stopped or killed",
     )
     arbiter.add_argument(
         "--join-timeout",

@@ -3,7 +3,8 @@
 Each world gets a thread that plays one game at a time on it; pairs are drawn in game order
 from the run's generator, and a game waits until both its agents are free, so with one world
 the games are serial and identical to ``imitation simulate``'s. A voided game (a participant
-left or did not answer) changes no memory; its number is played again with a new pair.
+left or did not answer) changes no memory; its number is played again with a new pair. Every
+decided game, void and window goes to the journal first, so a killed arbiter can resume.
 """
 
 from __future__ import annotations
@@ -23,17 +24,21 @@ from agents.remote import RemoteAgent
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
 from arbiter.game import GameRecord, GameVoided, play_game
+from arbiter.journal import Journal, RunLog
 from arbiter.measures import WindowRecorder, WindowRow
+from arbiter.membership import Membership
 from arbiter.run import Pairing, RunResult
 from protocol.codec import encode
 from protocol.errors import GameError
 from protocol.keys import Keys
 from protocol.messages import GameId
+from protocol.wire import game_id_from_wire
 from world.remote import RemoteWorld
 
-from .membership import Membership
-
 logger = logging.getLogger(__name__)
+
+#: a game voided this many times in a row stops the run: something refuses every try
+MAX_CONSECUTIVE_VOIDS = 50
 
 
 @dataclass
@@ -45,10 +50,13 @@ class _Schedule:
     retry: list[int] = field(default_factory=list)
     busy: set[str] = field(default_factory=set)
     changed: threading.Condition = field(default_factory=threading.Condition)
+    consecutive_voids: int = 0
+    failure: str | None = None
 
 
 class DistributedArbiter:
-    """Drives the runs of one experiment over a session."""
+    """Drives the runs of one experiment over a session, journaling into ``journal`` (if
+    given: without one, a killed arbiter cannot be resumed)."""
 
     def __init__(
         self,
@@ -58,6 +66,7 @@ class DistributedArbiter:
         *,
         agent_ids: list[str],
         world_ids: list[str],
+        journal: Journal | None = None,
         timeout: float = 10.0,
         stop: threading.Event | None = None,
     ) -> None:
@@ -66,6 +75,7 @@ class DistributedArbiter:
         self.config = config
         self.agent_ids = sorted(agent_ids)
         self.world_ids = sorted(world_ids)
+        self.journal = journal
         self.timeout = timeout
         self.stop = stop or threading.Event()
         self.membership = Membership(session, keys)
@@ -95,24 +105,98 @@ class DistributedArbiter:
                 f"still waiting for {', '.join(missing) or 'nothing'} after {timeout} s"
             )
 
+    # -- one run ------------------------------------------------------------------------
+
+    def _take_over(self, run: int, log: RunLog | None) -> None:
+        """Make the worlds and agents ready for ``run``: end leases a crashed arbiter left,
+        and settle every game an agent still has under way by what the journal says."""
+        for world in self.worlds.values():
+            try:
+                world.revoke()
+            except GameError as exc:
+                logger.warning("could not revoke the leases of %s: %s", world.world_id, exc)
+        logged = {record.game for record in log.games} if log is not None else set()
+        for agent_id, agent in self.agents.items():
+            if log is None:
+                agent.reset(run)
+                continue
+            status = agent.status()
+            if status.get("run") != run:
+                agent.reset(run)
+                logger.info("%s was not in run %d: it starts it empty", agent_id, run)
+                continue
+            if status.get("game") is not None:
+                game = game_id_from_wire(status["game"])
+                if game in logged and status.get("concluded"):
+                    agent.commit(game)
+                    logger.info("%s: committed game %s, which the journal counts", agent_id, game)
+                else:
+                    agent.abort(game)
+                    logger.info(
+                        "%s: aborted game %s, which the journal does not count", agent_id, game
+                    )
+
     def play_run(
         self,
         run: int,
         run_seed: int,
         *,
+        log: RunLog | None = None,
         on_game: Callable[[GameRecord], None] | None = None,
         on_window: Callable[[WindowRow], None] | None = None,
     ) -> RunResult:
-        """Play one run; returns its games in order and its windows."""
+        """Play one run (or its rest, after ``log``); returns its games in order and windows."""
         began = time.perf_counter()
         config = self.config
-        for agent_id in self.agent_ids:
-            self.agents[agent_id].reset(run)
+        self._take_over(run, log)
         self.membership.events()  # arrivals before the run are not rejoins
         result = RunResult(run=run, run_seed=run_seed)
         recorder = WindowRecorder(run=run, agents=self.agent_ids, window=config.window)
         pairing = Pairing(run_seed)
         schedule = _Schedule(config.games)
+        waiting: dict[int, GameRecord] = {}
+        next_to_record = 1
+        logged_windows: dict[int, WindowRow] = {}
+        if log is not None:
+            for count in log.draw_counts:
+                pairing.draw(count)
+            waiting = {record.game.game: record for record in log.games}
+            logged_windows = {row.game: row for row in log.windows}
+            numbers = set(waiting)
+            top = max(numbers, default=0)
+            schedule.next_number = top + 1
+            schedule.retry = sorted(set(range(1, top + 1)) - numbers)
+            heapq.heapify(schedule.retry)
+            self.event("run-resumed", run=run, games=len(numbers), next=schedule.next_number)
+
+        def close_window(row_game: int) -> None:
+            row = logged_windows.get(row_game)
+            if row is None:
+                row = recorder.close(self._repertoires())
+                if self.journal is not None:
+                    self.journal.window(row)
+                self.publish(self.keys.windows, row.__dict__)
+            else:
+                recorder.close_as(row)
+            result.windows.append(row)
+            if on_window is not None:
+                on_window(row)
+
+        def record_ready() -> None:
+            nonlocal next_to_record
+            while next_to_record in waiting:
+                record = waiting.pop(next_to_record)
+                result.games.append(record)
+                recorder.record(record)
+                if on_game is not None:
+                    on_game(record)
+                if recorder.pending == config.window or next_to_record == config.games:
+                    close_window(next_to_record)
+                next_to_record += 1
+
+        record_ready()  # what the journal already holds
+        if log is not None:
+            self._rejoin_sizes(run, recorder, self.agent_ids)
         finished: queue.SimpleQueue[GameRecord] = queue.SimpleQueue()
         threads = [
             threading.Thread(
@@ -132,38 +216,26 @@ class DistributedArbiter:
             agents=len(self.agent_ids),
             worlds=len(self.world_ids),
         )
-        waiting: dict[int, GameRecord] = {}
-        next_to_record = 1
         try:
             while next_to_record <= config.games:
                 if self.stop.is_set():
                     raise KeyboardInterrupt
+                if schedule.failure is not None:
+                    raise RuntimeError(schedule.failure)
                 try:
                     record = finished.get(timeout=0.2)
                 except queue.Empty:
                     self._rejoins(run, recorder)
                     continue
                 waiting[record.game.game] = record
-                while next_to_record in waiting:
-                    record = waiting.pop(next_to_record)
-                    result.games.append(record)
-                    recorder.record(record)
-                    if on_game is not None:
-                        on_game(record)
-                    if recorder.pending == config.window or next_to_record == config.games:
-                        row = recorder.close(self._repertoires())
-                        result.windows.append(row)
-                        self.publish(self.keys.windows, row.__dict__)
-                        if on_window is not None:
-                            on_window(row)
-                    next_to_record += 1
+                record_ready()
         finally:
             with schedule.changed:
                 schedule.next_number = config.games + 1
                 schedule.retry.clear()
                 schedule.changed.notify_all()
             for thread in threads:
-                thread.join(timeout=self.timeout + 5)
+                thread.join(timeout=self.timeout * 3 + 5)
         result.final_sizes = [recorder.sizes[a] for a in self.agent_ids]
         world = self.worlds[self.world_ids[0]]
         result.baseline_success = random_baseline_success(
@@ -176,6 +248,10 @@ class DistributedArbiter:
             run_seed=run_seed,
         )
         result.wall_seconds = time.perf_counter() - began
+        if self.journal is not None:
+            self.journal.run_finished(
+                run, baseline_success=result.baseline_success, wall_seconds=result.wall_seconds
+            )
         self.event("run-finished", run=run, games=len(result.games), voided=self.voided)
         return result
 
@@ -191,15 +267,10 @@ class DistributedArbiter:
                 logger.warning("no repertoire from %s for the category variance: %s", agent_id, exc)
         return repertoires
 
-    def _rejoins(self, run: int, recorder: WindowRecorder) -> None:
-        for kind, name, arrived in self.membership.events():
-            if kind != "agent" or name not in self.agents:
-                if kind == "world":
-                    self.event("world-joined" if arrived else "world-left", world=name)
-                continue
-            if not arrived:
-                self.event("agent-left", agent=name)
-                continue
+    def _rejoin_sizes(self, run: int, recorder: WindowRecorder, names: list[str]) -> None:
+        """Ask agents that (re)joined how many categories they hold; a stranger to this run
+        starts it empty."""
+        for name in names:
             try:
                 status = self.agents[name].status()
                 if status.get("run") != run:
@@ -207,42 +278,47 @@ class DistributedArbiter:
                     recorder.set_size(name, 0)
                 else:
                     recorder.set_size(name, int(status.get("size", 0)))
-                self.event("agent-rejoined", agent=name, size=recorder.sizes[name])
             except GameError as exc:
-                logger.warning("%s came back but does not answer: %s", name, exc)
+                logger.warning("%s does not answer: %s", name, exc)
+
+    def _rejoins(self, run: int, recorder: WindowRecorder) -> None:
+        for kind, name, arrived in self.membership.events():
+            if kind == "world":
+                self.event("world-joined" if arrived else "world-left", world=name)
+            elif kind == "agent" and name in self.agents:
+                if arrived:
+                    self._rejoin_sizes(run, recorder, [name])
+                    self.event("agent-rejoined", agent=name, size=recorder.sizes[name])
+                else:
+                    self.event("agent-left", agent=name)
 
     def _next_game(
         self, world_id: str, pairing: Pairing, schedule: _Schedule
-    ) -> tuple[int, str, str] | None:
-        """The next game for this world: number, initiator, imitator; None when none is left."""
+    ) -> tuple[int, str, str, int] | None:
+        """The next game for this world: number, initiator, imitator and the population size
+        the pair was drawn from; None when no game is left."""
         with schedule.changed:
-            while True:
-                if self.stop.is_set():
-                    return None
-                if schedule.retry or schedule.next_number <= schedule.games:
-                    break
+            if self.stop.is_set() or not (schedule.retry or schedule.next_number <= schedule.games):
                 return None
             number = heapq.heappop(schedule.retry) if schedule.retry else schedule.next_number
             if number == schedule.next_number:
                 schedule.next_number += 1
-            # Draw among the agents that are there; wait for a world and two agents.
+            # Draw among the agents that are there; wait for the world and two agents.
             while True:
                 live_agents = sorted(self.membership.live("agent") & set(self.agent_ids))
-                if (
-                    world_id in self.membership.live("world") and len(live_agents) >= 2
-                ) or self.stop.is_set():
+                if self.stop.is_set():
+                    return None
+                if world_id in self.membership.live("world") and len(live_agents) >= 2:
                     break
                 schedule.changed.wait(timeout=0.2)
-            if self.stop.is_set():
-                return None
             i, m = pairing.draw(len(live_agents))
             initiator, imitator = live_agents[i], live_agents[m]
-            while (
-                initiator in schedule.busy or imitator in schedule.busy
-            ) and not self.stop.is_set():
+            while initiator in schedule.busy or imitator in schedule.busy:
+                if self.stop.is_set():
+                    return None
                 schedule.changed.wait(timeout=0.2)
             schedule.busy.update((initiator, imitator))
-            return number, initiator, imitator
+            return number, initiator, imitator, len(live_agents)
 
     def _world_loop(
         self,
@@ -258,7 +334,7 @@ class DistributedArbiter:
             chosen = self._next_game(world_id, pairing, schedule)
             if chosen is None:
                 return
-            number, initiator, imitator = chosen
+            number, initiator, imitator, population = chosen
             try:
                 record = play_game(
                     game=GameId(run, number),
@@ -270,10 +346,22 @@ class DistributedArbiter:
                     variant=self.config.variant,
                     space=self.config.action_space,
                     lease_duration=4 * self.timeout,
+                    on_decided=self._journal_game(population),
                 )
             except GameVoided as void:
+                if self.journal is not None:
+                    self.journal.void(void.game, initiator, imitator, drawn_from=population)
                 with schedule.changed:
                     self.voided += 1
+                    schedule.consecutive_voids += 1
+                    if schedule.consecutive_voids >= MAX_CONSECUTIVE_VOIDS:
+                        schedule.failure = (
+                            f"{MAX_CONSECUTIVE_VOIDS} games in a row were voided;"
+                            f" the last: {void.reason}"
+                        )
+                    heapq.heappush(schedule.retry, number)
+                    schedule.busy.difference_update((initiator, imitator))
+                    schedule.changed.notify_all()
                 self.event(
                     "game-voided",
                     run=run,
@@ -282,17 +370,20 @@ class DistributedArbiter:
                     imitator=imitator,
                     reason=void.reason,
                 )
-                with schedule.changed:
-                    heapq.heappush(schedule.retry, number)
-                    schedule.busy.difference_update((initiator, imitator))
-                    schedule.changed.notify_all()
                 # Give the membership a moment to notice who left before drawing again.
                 self.membership.wait_change(timeout=0.5)
                 continue
             with schedule.changed:
+                schedule.consecutive_voids = 0
                 schedule.busy.difference_update((initiator, imitator))
                 schedule.changed.notify_all()
             finished.put(record)
+
+    def _journal_game(self, population: int) -> Callable[[GameRecord], None] | None:
+        journal = self.journal
+        if journal is None:
+            return None
+        return lambda record: journal.game(record, drawn_from=population)
 
     def close(self) -> None:
         """Stop following the membership."""

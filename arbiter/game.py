@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import secrets
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,11 +79,13 @@ def play_game(
     variant: Variant,
     space: ActionSpace,
     lease_duration: float = 30.0,
+    on_decided: Callable[[GameRecord], None] | None = None,
 ) -> GameRecord:
     """Play one game (paper, figs 4 and 10); GameVoided if any participant fails.
 
     Every participant's steps are staged and committed only once both have concluded, so a
-    voided game changes no memory.
+    voided game changes no memory. ``on_decided`` is called with the record after both have
+    concluded and before they commit (the arbiter's journal writes it there).
     """
     lease = new_lease(
         world_id=world_id,
@@ -106,7 +109,16 @@ def play_game(
             if imitation.observation is not None:
                 success = initiator.judge(game, imitation.observation)
         sizes = [int(size) for size in _together(begun, "conclude", game, success=success)]
-        _together(begun, "commit", game)
+        record = GameRecord(
+            game=game,
+            initiator=initiator.agent_id,
+            imitator=imitator.agent_id,
+            success=success,
+            initiator_size=sizes[0],
+            imitator_size=sizes[1] if len(sizes) > 1 else None,
+        )
+        if on_decided is not None:
+            on_decided(record)
     except (GameError, OSError, TimeoutError) as exc:
         for agent in begun:
             try:
@@ -115,17 +127,21 @@ def play_game(
                 logger.warning(
                     "could not abort game %s on %s: %s", game, agent.agent_id, abort_error
                 )
+        world_release(world, lease.token, game)
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
-    finally:
-        try:
-            world.release(lease.token)
-        except (GameError, OSError, TimeoutError) as exc:
-            logger.warning("could not release the lease of game %s: %s", game, exc)
-    return GameRecord(
-        game=game,
-        initiator=initiator.agent_id,
-        imitator=imitator.agent_id,
-        success=success,
-        initiator_size=sizes[0],
-        imitator_size=sizes[1] if len(sizes) > 1 else None,
-    )
+    try:
+        # Decided: the game counts. A participant that misses its commit now has left, and
+        # takes up the game from its last saved memory when it comes back.
+        _together(begun, "commit", game)
+    except (GameError, OSError, TimeoutError) as exc:
+        logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)
+    world_release(world, lease.token, game)
+    return record
+
+
+def world_release(world: WorldPort, token: str, game: GameId) -> None:
+    """End a lease; a world that cannot be reached lets it expire."""
+    try:
+        world.release(token)
+    except (GameError, OSError, TimeoutError) as exc:
+        logger.warning("could not release the lease of game %s: %s", game, exc)

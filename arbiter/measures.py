@@ -96,6 +96,17 @@ class WindowRecorder:
         """Games counted since the last closed window."""
         return self._count
 
+    def close_as(self, row: WindowRow) -> None:
+        """Close the window as ``row`` already records it (a resumed run replaying its
+        journal)."""
+        if row.game != self.last_game:
+            raise ValueError(
+                f"journal window ends at game {row.game}, the games at {self.last_game}"
+            )
+        self._successes = 0
+        self._size_sum = 0.0
+        self._count = 0
+
     def close(self, repertoires: Sequence[FloatArray]) -> WindowRow:
         """Close the window, with the agents' repertoires as they are now for CV."""
         if self._count == 0:

@@ -102,17 +102,45 @@ def run_arbiter(
     out: Path,
     timeout: float,
     join_timeout: float,
+    resume: bool = False,
 ) -> int:
-    """Wait for the population, play every run, and write the output folder."""
+    """Wait for the population, play every run (or, with ``resume``, what the journal in
+    ``out`` has not finished), and write the output folder."""
     from arbiter.distributed import DistributedArbiter
+    from arbiter.journal import Journal, read_journal
+    from arbiter.output import write_config
     from arbiter.progress import Progress
+    from arbiter.run import RunResult
     from arbiter.simulate import write_outputs
     from world.seeding import run_seeds
 
     stop = stop_on_signals()
     began = time.perf_counter()
+    logs = read_journal(out) if resume else {}
+    if not resume and (out / "journal.csv").exists():
+        raise ValueError(
+            f"{out} already holds a journal: resume it with --resume, or choose another --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, config)
+    journal = Journal(out)
+    seeds = run_seeds(config.seed, config.runs)
+    results: list[RunResult] = []
+    for run, log in sorted(logs.items()):
+        if log.finished:
+            results.append(
+                RunResult(
+                    run=run,
+                    run_seed=seeds[run],
+                    games=log.games,
+                    windows=log.windows,
+                    baseline_success=log.baseline_success,
+                    wall_seconds=log.wall_seconds,
+                )
+            )
+    done_runs = {result.run for result in results}
     session = connection.open()
-    results = []
+    voided = 0
     try:
         arbiter = DistributedArbiter(
             session,
@@ -120,6 +148,7 @@ def run_arbiter(
             config,
             agent_ids=agent_ids,
             world_ids=world_ids,
+            journal=journal,
             timeout=timeout,
             stop=stop,
         )
@@ -128,26 +157,41 @@ def run_arbiter(
             logger.info("waiting for %d agent(s) and %d world(s)", len(agent_ids), len(world_ids))
             arbiter.wait_for_population(join_timeout)
             progress = Progress(config.runs * config.games, stream=sys.stderr)
+            progress.advance(sum(len(log.games) for log in logs.values()))
             try:
-                for run, seed in enumerate(run_seeds(config.seed, config.runs)):
+                for run, seed in enumerate(seeds):
+                    if run in done_runs:
+                        continue
                     results.append(
-                        arbiter.play_run(run, seed, on_game=lambda _r: progress.advance(1))
+                        arbiter.play_run(
+                            run, seed, log=logs.get(run), on_game=lambda _r: progress.advance(1)
+                        )
                     )
             except KeyboardInterrupt:
-                logger.warning("interrupted: writing the %d finished run(s)", len(results))
+                logger.warning(
+                    "interrupted: the journal holds every decided game; continue with --resume %s",
+                    out,
+                )
             finally:
                 progress.finish()
+                voided = arbiter.voided
         finally:
             token.undeclare()
             arbiter.close()
     finally:
         session.close()
+        journal.close()
     summary = write_outputs(
         out,
         config,
-        results,
+        sorted(results, key=lambda r: r.run),
         wall_seconds=time.perf_counter() - began,
-        extra={"worlds": len(world_ids), "voided_games": arbiter.voided, "mode": "distributed"},
+        extra={
+            "worlds": len(world_ids),
+            "voided_games": voided,
+            "mode": "distributed",
+            "resumed": resume,
+        },
     )
     logger.info("final %s", summary["final"])
     return 0 if summary["complete"] else 130

@@ -56,6 +56,10 @@ class LeaseBook:
         if self._current is not None and self._current.lease.token == token:
             self._current = None
 
+    def revoke(self) -> None:
+        """End whatever lease is active (an arbiter taking over after a crash)."""
+        self._current = None
+
     def check(self, token: str, *, performer: str, key: ExecutionKey) -> Lease:
         """The lease that allows ``performer`` to execute ``key``; LeaseRefused saying why not."""
         active = self._active()

@@ -64,6 +64,10 @@ class RemoteWorld:
         """End a lease."""
         self._call("release", {"token": token})
 
+    def revoke(self) -> None:
+        """End whatever lease is active."""
+        self._call("revoke", {})
+
 
 class WorldDirectory:
     """Remote worlds by id, one proxy each (an agent's way to the world its lease names)."""

@@ -28,6 +28,7 @@ class WorldService:
             "execute": self._execute,
             "grant": self._grant,
             "release": self._release,
+            "revoke": self._revoke,
         }
         self._service = Service(
             session, keys.world(world_id).rsplit("/", 1)[0], handlers, name=world_id
@@ -40,6 +41,10 @@ class WorldService:
 
     def _release(self, body: dict[str, Any]) -> dict[str, Any]:
         self.world.release(field(body, "token", "str"))
+        return {}
+
+    def _revoke(self, _body: dict[str, Any]) -> dict[str, Any]:
+        self.world.revoke()
         return {}
 
     def _execute(self, body: dict[str, Any]) -> dict[str, Any]:

@@ -63,6 +63,10 @@ class World:
         """End a lease early."""
         self.leases.release(token)
 
+    def revoke(self) -> None:
+        """End any active lease (the arbiter's call when it takes over a run)."""
+        self.leases.revoke()
+
     def execute(
         self,
         action: FloatArray,

@@ -1,0 +1,149 @@
+"""The arbiter's journal: a killed arbiter resumed with --resume loses no game and counts none
+twice; the resumed run equals an uninterrupted one."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from arbiter.config import resolve
+from arbiter.journal import Journal, read_journal
+from arbiter.output import game_line, window_line
+from arbiter.simulate import simulate_run
+from protocol.connection import Connection
+from world.seeding import run_seeds
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def _start(*argv: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "arbiter.cli", *argv],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _games_in(journal: Path) -> int:
+    if not journal.exists():
+        return 0
+    return sum(1 for line in journal.read_text().splitlines() if line.startswith("game,"))
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+    for process in processes:
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@pytest.mark.timeout(240)
+def test_a_killed_arbiter_resumes_from_its_journal(tmp_path: Path) -> None:
+    games, seed = 600, 4
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = Connection(mode="router", listen=(endpoint,)).open()
+    common = ["--connect", endpoint, "--prefix", "resume-test"]
+    out = tmp_path / "out"
+    experiment = [
+        "--agents",
+        "3",
+        "--games",
+        str(games),
+        "--seed",
+        str(seed),
+        "--baseline-games",
+        "50",
+    ]
+    helpers = [
+        _start("world", "--id", "world-0", *common),
+        _start(
+            "agent",
+            "--id",
+            "agent-0",
+            "--id",
+            "agent-1",
+            "--id",
+            "agent-2",
+            "--memory-dir",
+            str(tmp_path / "memory"),
+            *common,
+        ),
+    ]
+    try:
+        arbiter = _start("arbiter", *experiment, "--out", str(out), *common)
+        deadline = time.monotonic() + 120
+        while _games_in(out / "journal.csv") < 200:
+            assert arbiter.poll() is None, arbiter.stderr.read()
+            assert time.monotonic() < deadline, "the arbiter played too slowly"
+            time.sleep(0.05)
+        arbiter.send_signal(signal.SIGKILL)
+        arbiter.wait()
+        killed_at = _games_in(out / "journal.csv")
+        assert killed_at < games
+        resumed = _start("arbiter", "--resume", str(out), *common)
+        assert resumed.wait(timeout=180) == 0, resumed.stderr.read()
+    finally:
+        _stop(helpers)
+        router.close()
+
+    config = resolve(overrides={"agents": 3, "games": games, "seed": seed, "baseline_games": 50})
+    reference = simulate_run(config, 0, run_seeds(seed, 1)[0])
+    expected_games = "".join(game_line(r) for r in reference.games)
+    expected_windows = "".join(window_line(w) for w in reference.windows)
+    assert (out / "games.csv").read_text().split("\n", 1)[1] == expected_games
+    assert (out / "metrics.csv").read_text().split("\n", 1)[1] == expected_windows
+    log = read_journal(out)[0]
+    assert sorted(r.game.game for r in log.games) == list(range(1, games + 1))
+    assert log.finished
+
+
+def test_a_line_cut_short_by_a_crash_is_dropped(tmp_path: Path) -> None:
+    (tmp_path / "journal.csv").write_text("game,0,1,a,b,1,1,1,2\ngame,0,2,b,a,0")
+    assert [r.game.game for r in read_journal(tmp_path)[0].games] == [1]
+    journal = Journal(tmp_path)  # opening for appending drops the partial line
+    journal.close()
+    assert (tmp_path / "journal.csv").read_text() == "game,0,1,a,b,1,1,1,2\n"
+
+
+def test_a_journal_is_not_overwritten_without_resume(tmp_path: Path) -> None:
+    (tmp_path / "journal.csv").write_text("")
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "arbiter.cli",
+            "arbiter",
+            "--out",
+            str(tmp_path),
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--join-timeout",
+            "1",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ},
+    )
+    assert done.returncode != 0
+    assert "--resume" in done.stderr
