@@ -11,6 +11,7 @@ from pathlib import Path
 
 from arbiter.config import WORLD_BACKENDS, ConfigError
 from arbiter.options import (
+    add_camera_options,
     add_config_options,
     add_experiment_options,
     add_noise_options,
@@ -38,6 +39,35 @@ def _simulate(args: argparse.Namespace) -> int:
     summary = simulate(config, args.out, stream=sys.stderr)
     sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     return 0 if summary.get("complete", True) else 130
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from arbiter.population import make_backend
+    from world.calibration import calibrate
+
+    config = experiment_from_args(args)
+    backend = make_backend(config)
+    try:
+        report = calibrate(backend, rng=np.random.default_rng(config.seed))
+    finally:
+        close = getattr(backend, "close", None)
+        if close is not None:
+            close()
+    result = {
+        "world": config.world,
+        "positions": report.used,
+        "rms_residual_m": report.rms,
+        "max_residual_m": report.max_residual,
+        "rotation": [list(row) for row in report.calibration.rotation],
+        "translation": list(report.calibration.translation),
+    }
+    text = json.dumps(result, indent=2)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -188,6 +218,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     up.set_defaults(handler=_up)
 
+    calibrate = commands.add_parser(
+        "calibrate",
+        help="fit the camera-to-arm calibration of a world from known arm positions",
+        description="Have the world execute a grid of known arm positions, observe them through "
+        "its head (the vision pipeline in the pybullet world), fit the rigid camera-to-arm "
+        "transform and report the residual.",
+    )
+    calibrate.add_argument("--world", choices=WORLD_BACKENDS, help="world backend (kinematic)")
+    calibrate.add_argument("--seed", type=int, help="seed of the observation noise (0)")
+    calibrate.add_argument("--out", type=Path, metavar="FILE", help="also write the JSON here")
+    add_config_options(calibrate)
+    add_noise_options(calibrate)
+    add_camera_options(calibrate)
+    calibrate.set_defaults(handler=_calibrate)
+
     router = commands.add_parser(
         "router",
         help="a Zenoh router for the other processes",
@@ -206,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--backend", choices=WORLD_BACKENDS, help="world backend (kinematic)")
     add_config_options(world)
     add_noise_options(world)
+    add_camera_options(world)
     add_connection_options(world)
     world.set_defaults(handler=_world)
 

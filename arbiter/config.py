@@ -41,6 +41,9 @@ class ExperimentConfig:
     #: games played with random repertoires to estimate the random baseline, per run
     baseline_games: int = 1_000
     world: str = "kinematic"
+    #: each camera's width and height in pixels (the pybullet world; 320 x 240 measured best)
+    camera_width: int = 320
+    camera_height: int = 240
     #: worker processes for runs in parallel; 0 means one per core, at most one per run
     workers: int = 0
     game: GameParams = field(default_factory=GameParams)
@@ -55,6 +58,8 @@ class ExperimentConfig:
             ("baseline_games", 0),
             ("seed", 0),
             ("workers", 0),
+            ("camera_width", 16),
+            ("camera_height", 12),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):

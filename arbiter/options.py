@@ -23,6 +23,8 @@ _PLACES: dict[str, tuple[str | None, str]] = {
     "baseline_games": (None, "baseline_games"),
     "world": (None, "world"),
     "workers": (None, "workers"),
+    "camera_width": (None, "camera_width"),
+    "camera_height": (None, "camera_height"),
     "jitter": ("noise", "jitter"),
     "offset": ("noise", "offset"),
     "drop_probability": ("noise", "drop_probability"),
@@ -56,6 +58,13 @@ def add_noise_options(parser: argparse.ArgumentParser) -> None:
     noise.add_argument("--jitter", type=float, help="per-frame noise sd")
     noise.add_argument("--offset", type=float, help="per-execution offset sd")
     noise.add_argument("--drop-probability", type=float, help="probability a frame is lost")
+
+
+def add_camera_options(parser: argparse.ArgumentParser) -> None:
+    """The stereo head's resolution (the pybullet world)."""
+    group = parser.add_argument_group("stereo head (pybullet world)")
+    group.add_argument("--camera-width", type=int, metavar="PX", help="image width (320)")
+    group.add_argument("--camera-height", type=int, metavar="PX", help="image height (240)")
 
 
 def add_rule_options(parser: argparse.ArgumentParser) -> None:
@@ -111,6 +120,7 @@ def add_experiment_options(parser: argparse.ArgumentParser, *, default_out: str)
         help=f"output folder (default {default_out})",
     )
     add_noise_options(parser)
+    add_camera_options(parser)
     add_rule_options(parser)
 
 

@@ -17,7 +17,9 @@ def make_backend(config: ExperimentConfig, *, world_id: str = "world-0") -> Back
         return KinematicBackend(world_id=world_id, noise=config.noise)
     from world.pybullet_backend import PybulletBackend
 
-    return PybulletBackend(world_id=world_id)
+    return PybulletBackend(
+        world_id=world_id, resolution=(config.camera_width, config.camera_height)
+    )
 
 
 def agent_ids(count: int) -> list[str]:

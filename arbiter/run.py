@@ -9,13 +9,16 @@ from dataclasses import dataclass, field
 
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, play_game
+from arbiter.game import GameRecord, GameVoided, play_game
 from arbiter.measures import WindowRecorder, WindowRow
 from protocol.messages import GameId
 from protocol.ports import AgentPort, WorldPort
 from world.seeding import STREAM_PAIRING, keyed_rng
 
 logger = logging.getLogger(__name__)
+
+#: voided games in a row that stop a run: something refuses every try
+MAX_VOIDS_IN_A_ROW = 50
 
 
 @dataclass
@@ -29,6 +32,7 @@ class RunResult:
     baseline_success: float = float("nan")
     final_sizes: list[int] = field(default_factory=list)
     wall_seconds: float = 0.0
+    voided: int = 0
 
 
 class Pairing:
@@ -57,8 +61,8 @@ def play_run(
 ) -> RunResult:
     """Play ``config.games`` games of one run serially on one world.
 
-    Agents are ordered by id so that the pairing depends on the seed alone. A voided game
-    stops the run with GameVoided: in one process nothing can vanish, so a void is a bug.
+    Agents are ordered by id so that the pairing depends on the seed alone. A voided game is
+    played again with a new pair; ``MAX_VOIDS_IN_A_ROW`` voids in a row stop the run.
     """
     began = time.perf_counter()
     ordered = sorted(agents, key=lambda agent: agent.agent_id)
@@ -67,18 +71,31 @@ def play_run(
     result = RunResult(run=run, run_seed=run_seed)
     recorder = WindowRecorder(run=run, agents=[a.agent_id for a in ordered], window=config.window)
     pairing = Pairing(run_seed)
-    for number in range(1, config.games + 1):
+    number = 1
+    voids_in_a_row = 0
+    while number <= config.games:
         i, m = pairing.draw(len(ordered))
-        record = play_game(
-            game=GameId(run, number),
-            run_seed=run_seed,
-            initiator=ordered[i],
-            imitator=ordered[m],
-            world=world,
-            world_id=world_id,
-            variant=config.variant,
-            space=config.action_space,
-        )
+        try:
+            record = play_game(
+                game=GameId(run, number),
+                run_seed=run_seed,
+                initiator=ordered[i],
+                imitator=ordered[m],
+                world=world,
+                world_id=world_id,
+                variant=config.variant,
+                space=config.action_space,
+            )
+        except GameVoided as void:
+            # In one process nobody leaves; a world that cannot see the gripper (pybullet,
+            # motor space) voids a game like a departure does: played again with a new pair.
+            voids_in_a_row += 1
+            result.voided += 1
+            logger.warning("%s; playing game %d again", void, number)
+            if voids_in_a_row >= MAX_VOIDS_IN_A_ROW:
+                raise
+            continue
+        voids_in_a_row = 0
         result.games.append(record)
         recorder.record(record)
         if on_game is not None:
@@ -88,6 +105,7 @@ def play_run(
             result.windows.append(row)
             if on_window is not None:
                 on_window(row)
+        number += 1
     result.final_sizes = [recorder.sizes[a.agent_id] for a in ordered]
     result.baseline_success = random_baseline_success(
         world,

@@ -39,6 +39,12 @@ class Unreachable(GameError):
     code = "unreachable"
 
 
+class ObservationLost(GameError):
+    """The head could not see the gripper at the start or the end of an action."""
+
+    code = "observation"
+
+
 class PeerGone(GameError):
     """A participant left (its liveliness token vanished) or did not answer in time."""
 
@@ -47,7 +53,16 @@ class PeerGone(GameError):
 
 ERRORS: dict[str, type[GameError]] = {
     cls.code: cls
-    for cls in (GameError, BadRequest, UnknownGame, Busy, LeaseRefused, Unreachable, PeerGone)
+    for cls in (
+        GameError,
+        BadRequest,
+        UnknownGame,
+        Busy,
+        LeaseRefused,
+        Unreachable,
+        ObservationLost,
+        PeerGone,
+    )
 }
 
 

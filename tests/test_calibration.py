@@ -107,3 +107,25 @@ def test_calibrate_the_pybullet_world_from_vision() -> None:
         # A second fit with other sensor noise lands on nearly the same transform.
         again = calibrate(backend, positions=report.positions, rng=np.random.default_rng(9))
         assert np.linalg.norm(np.subtract(again.calibration.translation, t)) < 0.002
+
+
+def test_calibrate_command_recovers_the_kinematic_worlds_calibration(tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    from world.kinematic import KinematicBackend
+
+    out = tmp_path / "calibration.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "arbiter.cli", "calibrate", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads(out.read_text())
+    truth = KinematicBackend().info.calibration
+    np.testing.assert_allclose(report["translation"], truth.translation, atol=0.01)
+    np.testing.assert_allclose(report["rotation"], truth.rotation, atol=0.02)
+    assert report["rms_residual_m"] < 0.02

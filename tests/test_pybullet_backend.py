@@ -64,9 +64,7 @@ def test_moving_arm_follows_the_kinematic_path(
         # Same frame times, same count: the pybullet world samples the kinematic path's times.
         assert execution.truth.shape == path.shape
         # The link state is the forward kinematics of the simulated joints ...
-        np.testing.assert_allclose(
-            execution.truth, forward_kinematics(execution.joints), atol=1e-4
-        )
+        np.testing.assert_allclose(execution.truth, forward_kinematics(execution.joints), atol=1e-4)
         # ... and the position control tracks the joint path: measured at most 0.85 mm.
         assert np.linalg.norm(execution.truth - path, axis=1).max() < 0.0015
         # The arm reports where it stopped: the end of the action.
@@ -133,7 +131,10 @@ def test_calibration_is_the_fitted_one(backend: PybulletBackend) -> None:
     ],
 )
 def test_refusals_match_the_kinematic_world(
-    backend: PybulletBackend, kinematic: KinematicBackend, action: np.ndarray, space: str,
+    backend: PybulletBackend,
+    kinematic: KinematicBackend,
+    action: np.ndarray,
+    space: str,
     error: type[Exception],
 ) -> None:
     rng = np.random.default_rng(0)
@@ -175,3 +176,38 @@ def test_close_and_context_manager() -> None:
         world.set_joints(inverse_kinematics(point))
         np.testing.assert_allclose(world.gripper_position(), point, atol=1e-6)
     assert world.closed
+
+
+def test_simulate_runs_the_game_end_to_end_on_the_pybullet_world(tmp_path) -> None:
+    """A short run through the real renderer and vision pipeline writes every output."""
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "arbiter.cli",
+            "simulate",
+            "--world",
+            "pybullet",
+            "--camera-width",
+            "160",
+            "--camera-height",
+            "120",
+            "--games",
+            "30",
+            "--baseline-games",
+            "10",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["complete"] and summary["games"] == 30
+    assert (tmp_path / "games.csv").read_text().count("\n") == 31

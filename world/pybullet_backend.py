@@ -59,6 +59,7 @@ from world.types import (
     ActionSpace,
     Calibration,
     FloatArray,
+    ObservationFailed,
     Workspace,
     WorldInfo,
 )
@@ -78,10 +79,6 @@ _SETTLED_ERROR = 1e-4
 _SETTLE_TIMEOUT = 2.0
 # How often the first or last frame (arm at rest) is re-rendered before giving up on it.
 _ENDPOINT_RETRIES = 3
-
-
-class ObservationFailed(RuntimeError):
-    """The vision system could not see the gripper at rest at the start or the end."""
 
 
 @dataclass

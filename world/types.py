@@ -28,6 +28,10 @@ class UnreachableAction(ValueError):
     """An action the arm cannot execute (outside the workspace or the joint limits)."""
 
 
+class ObservationFailed(RuntimeError):
+    """The head could not see the gripper where an observation must have it (start or end)."""
+
+
 class InvalidAction(ValueError):
     """An action that is not an action: wrong shape, not finite, unknown action space."""
 

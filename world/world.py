@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from protocol.errors import BadRequest, Unreachable
+from protocol.errors import BadRequest, ObservationLost, Unreachable
 from protocol.messages import Lease
 from world.leases import LeaseBook
 from world.seeding import noise_rng
@@ -21,6 +21,7 @@ from world.types import (
     ExecutionKey,
     FloatArray,
     InvalidAction,
+    ObservationFailed,
     UnreachableAction,
     WorldInfo,
     check_action,
@@ -96,5 +97,7 @@ class World:
             observation = self.backend.observe(action, space=space, rng=noise_rng(key))
         except UnreachableAction as exc:
             raise Unreachable(str(exc)) from None
+        except ObservationFailed as exc:
+            raise ObservationLost(str(exc)) from None
         self.executions += 1
         return observation
