@@ -18,6 +18,7 @@ from protocol.keys import DEFAULT_PREFIX, Keys
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("client", "peer", "router")
+DEFAULT_LEASE_MS = 1000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -29,10 +30,13 @@ class Connection:
     listen: tuple[str, ...] = ()
     config_file: Path | None = None
     prefix: str = DEFAULT_PREFIX
-    #: the link lease in milliseconds: how soon a hung peer is noticed (zenoh's default: 10 s)
-    lease_ms: int | None = None
+    #: the link lease in milliseconds: a hung (not only a dead) process is noticed after about
+    #: this long and treated like a departure. Zenoh's own default is 10 s; None keeps it.
+    lease_ms: int | None = DEFAULT_LEASE_MS
 
     def __post_init__(self) -> None:
+        if self.lease_ms is not None and self.lease_ms < 100:
+            raise ValueError(f"the link lease must be at least 100 ms, got {self.lease_ms}")
         if self.mode not in MODES:
             raise ValueError(f"unknown zenoh mode {self.mode!r}; expected one of {MODES}")
         Keys(self.prefix)  # validates the prefix
@@ -126,7 +130,8 @@ def add_connection_options(
         "--lease-ms",
         type=int,
         metavar="MS",
-        help="link lease: a hung peer is noticed after about this long",
+        help=f"link lease: a hung process is noticed after about this long (default "
+        f"{DEFAULT_LEASE_MS}; with --zenoh-config, the file's)",
     )
 
 
@@ -138,5 +143,11 @@ def connection_from_args(args: argparse.Namespace) -> Connection:
         listen=tuple(args.listen),
         config_file=args.zenoh_config,
         prefix=args.prefix,
-        lease_ms=args.lease_ms,
+        lease_ms=(
+            args.lease_ms
+            if args.lease_ms is not None
+            else None
+            if args.zenoh_config is not None
+            else DEFAULT_LEASE_MS
+        ),
     )
