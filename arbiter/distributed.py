@@ -82,6 +82,11 @@ class DistributedArbiter:
         self.agents = {a: RemoteAgent(session, keys, a, timeout=timeout) for a in self.agent_ids}
         self.worlds = {w: RemoteWorld(session, keys, w, timeout=timeout) for w in self.world_ids}
         self.voided = 0
+        # Games being played now, and games decided in this run (journaled or not): what an
+        # agent still holding a staged game is told to do with it.
+        self._games_lock = threading.Lock()
+        self._in_flight: set[GameId] = set()
+        self._decided: set[GameId] = set()
 
     def publish(self, key: str, body: dict[str, Any]) -> None:
         """Publish a result or event for anyone following the run."""
@@ -115,26 +120,41 @@ class DistributedArbiter:
                 world.revoke()
             except GameError as exc:
                 logger.warning("could not revoke the leases of %s: %s", world.world_id, exc)
-        logged = {record.game for record in log.games} if log is not None else set()
+        with self._games_lock:
+            self._in_flight.clear()
+            self._decided = {record.game for record in log.games} if log is not None else set()
         for agent_id, agent in self.agents.items():
             if log is None:
                 agent.reset(run)
-                continue
+            else:
+                self._settle(agent_id, run)
+
+    def _settle(self, agent_id: str, run: int) -> None:
+        """Settle a game ``agent_id`` still holds staged that is no longer being played: commit
+        it if it was decided (the agent only missed its commit), abort it otherwise. An agent
+        in another run starts this one empty. Unreachable agents are left for their rejoin."""
+        agent = self.agents[agent_id]
+        try:
             status = agent.status()
             if status.get("run") != run:
                 agent.reset(run)
                 logger.info("%s was not in run %d: it starts it empty", agent_id, run)
-                continue
-            if status.get("game") is not None:
-                game = game_id_from_wire(status["game"])
-                if game in logged and status.get("concluded"):
-                    agent.commit(game)
-                    logger.info("%s: committed game %s, which the journal counts", agent_id, game)
-                else:
-                    agent.abort(game)
-                    logger.info(
-                        "%s: aborted game %s, which the journal does not count", agent_id, game
-                    )
+                return
+            if status.get("game") is None:
+                return
+            game = game_id_from_wire(status["game"])
+            with self._games_lock:
+                if game in self._in_flight:
+                    return
+                decided = game in self._decided
+            if decided and status.get("concluded"):
+                agent.commit(game)
+                logger.info("%s: committed game %s, which was decided", agent_id, game)
+            else:
+                agent.abort(game)
+                logger.info("%s: aborted game %s, which was voided", agent_id, game)
+        except GameError as exc:
+            logger.warning("could not settle %s: %s", agent_id, exc)
 
     def play_run(
         self,
@@ -271,13 +291,9 @@ class DistributedArbiter:
         """Ask agents that (re)joined how many categories they hold; a stranger to this run
         starts it empty."""
         for name in names:
+            self._settle(name, run)
             try:
-                status = self.agents[name].status()
-                if status.get("run") != run:
-                    self.agents[name].reset(run)
-                    recorder.set_size(name, 0)
-                else:
-                    recorder.set_size(name, int(status.get("size", 0)))
+                recorder.set_size(name, self.agents[name].size())
             except GameError as exc:
                 logger.warning("%s does not answer: %s", name, exc)
 
@@ -335,9 +351,12 @@ class DistributedArbiter:
             if chosen is None:
                 return
             number, initiator, imitator, population = chosen
+            game = GameId(run, number)
+            with self._games_lock:
+                self._in_flight.add(game)
             try:
                 record = play_game(
-                    game=GameId(run, number),
+                    game=game,
                     run_seed=run_seed,
                     initiator=self.agents[initiator],
                     imitator=self.agents[imitator],
@@ -349,6 +368,11 @@ class DistributedArbiter:
                     on_decided=self._journal_game(population),
                 )
             except GameVoided as void:
+                with self._games_lock:
+                    self._in_flight.discard(game)
+                # A participant that timed out may still hold the game staged.
+                for name in (initiator, imitator):
+                    self._settle(name, run)
                 if self.journal is not None:
                     self.journal.void(void.game, initiator, imitator, drawn_from=population)
                 with schedule.changed:
@@ -373,17 +397,22 @@ class DistributedArbiter:
                 # Give the membership a moment to notice who left before drawing again.
                 self.membership.wait_change(timeout=0.5)
                 continue
+            with self._games_lock:
+                self._in_flight.discard(game)
             with schedule.changed:
                 schedule.consecutive_voids = 0
                 schedule.busy.difference_update((initiator, imitator))
                 schedule.changed.notify_all()
             finished.put(record)
 
-    def _journal_game(self, population: int) -> Callable[[GameRecord], None] | None:
-        journal = self.journal
-        if journal is None:
-            return None
-        return lambda record: journal.game(record, drawn_from=population)
+    def _journal_game(self, population: int) -> Callable[[GameRecord], None]:
+        def decided(record: GameRecord) -> None:
+            if self.journal is not None:
+                self.journal.game(record, drawn_from=population)
+            with self._games_lock:
+                self._decided.add(record.game)
+
+        return decided
 
     def close(self) -> None:
         """Stop following the membership."""
