@@ -9,6 +9,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import zenoh
+
 from arbiter.config import WORLD_BACKENDS, ConfigError
 from arbiter.options import (
     add_camera_options,
@@ -366,6 +368,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args))
     except ConfigError as exc:
         parser.exit(2, f"imitation {args.command}: configuration error: {exc}\n")
+    except zenoh.ZError as exc:
+        parser.exit(
+            1,
+            f"imitation {args.command}: cannot join the Zenoh network: {exc} (no "
+            "router at the endpoint, or the user, password or certificate was "
+            "refused)\n",
+        )
     except (TimeoutError, ValueError, RuntimeError) as exc:
         parser.exit(1, f"imitation {args.command}: error: {exc}\n")
     except KeyboardInterrupt:

@@ -46,6 +46,9 @@ class _Schedule:
     """The shared state of one run's world threads, guarded by ``changed``."""
 
     games: int
+    #: no game past this number starts until the window ending here is closed, so a window's
+    #: category variance sees the repertoires as they were after exactly its last game
+    limit: int = 0
     next_number: int = 1
     retry: list[int] = field(default_factory=list)
     busy: set[str] = field(default_factory=set)
@@ -199,6 +202,9 @@ class DistributedArbiter:
             else:
                 recorder.close_as(row)
             result.windows.append(row)
+            with schedule.changed:
+                schedule.limit = min(config.games, row_game + config.window)
+                schedule.changed.notify_all()
             if on_window is not None:
                 on_window(row)
 
@@ -214,6 +220,7 @@ class DistributedArbiter:
                     close_window(next_to_record)
                 next_to_record += 1
 
+        schedule.limit = min(config.games, config.window)
         record_ready()  # what the journal already holds
         if log is not None:
             self._rejoin_sizes(run, recorder, self.agent_ids)
@@ -242,10 +249,10 @@ class DistributedArbiter:
                     raise KeyboardInterrupt
                 if schedule.failure is not None:
                     raise RuntimeError(schedule.failure)
+                self._rejoins(run, recorder)
                 try:
                     record = finished.get(timeout=0.2)
                 except queue.Empty:
-                    self._rejoins(run, recorder)
                     continue
                 waiting[record.game.game] = record
                 record_ready()
@@ -314,6 +321,10 @@ class DistributedArbiter:
         """The next game for this world: number, initiator, imitator and the population size
         the pair was drawn from; None when no game is left."""
         with schedule.changed:
+            while not schedule.retry and schedule.games >= schedule.next_number > schedule.limit:
+                if self.stop.is_set():
+                    return None
+                schedule.changed.wait(timeout=0.2)
             if self.stop.is_set() or not (schedule.retry or schedule.next_number <= schedule.games):
                 return None
             number = heapq.heappop(schedule.retry) if schedule.retry else schedule.next_number

@@ -161,10 +161,12 @@ def up(
                 groups,
                 arbiter.pid,
             )
+            resources = _ResourceLog(out / "resources.csv", launcher)
             while (status := arbiter.poll()) is None:
                 if router.poll() is not None:
                     logger.error("the router exited; stopping")
                     break
+                resources.sample()
                 time.sleep(0.2)
             code = status if status is not None else 1
             _report_memory(launcher, out, per_process=per_process)
@@ -183,6 +185,34 @@ def up(
             else:
                 logger.info("every process stopped cleanly")
     return 130 if interrupted else code
+
+
+class _ResourceLog:
+    """Every ``every`` seconds, the resident memory of each process and the games decided so
+    far, appended to a CSV: how a long run's memory and game rate evolve."""
+
+    def __init__(self, path: Path, launcher: Launcher, *, every: float = 10.0) -> None:
+        self.path = path
+        self.launcher = launcher
+        self.every = every
+        self.began = time.monotonic()
+        self.last = -every
+        path.write_text("seconds,games,process,rss_bytes\n")
+
+    def sample(self) -> None:
+        now = time.monotonic() - self.began
+        if now - self.last < self.every:
+            return
+        self.last = now
+        journal = self.path.parent / "journal.csv"
+        games = 0
+        if journal.exists():
+            with journal.open("rb") as handle:
+                games = sum(1 for line in handle if line.startswith(b"game,"))
+        with self.path.open("a") as handle:
+            for name, process in self.launcher.processes:
+                if process.poll() is None:
+                    handle.write(f"{now:.1f},{games},{name},{rss_of(process.pid)}\n")
 
 
 def _report_memory(launcher: Launcher, out: Path, *, per_process: int) -> None:
