@@ -1,0 +1,552 @@
+#!/usr/bin/env python3
+"""Generate the Zenoh configs of a secured lab: TLS, a user and password per process, and
+access control in the router.
+
+    python deploy/make_lab_configs.py OUT --router tls/10.1.0.10:7447 --prefix exp1 \
+        --agents 10 --worlds 1 [--agents-per-user K] [--group lab-c=agent-0,agent-1] \
+        [--observer monitor] [--mtls] [--certs DIR] [--credentials-path PATH]
+
+writes into OUT (every file is for exactly one machine or process; see deploy/README.md):
+
+- ``router.json5``: the router (listens on ``--router``, TLS certificate and key embedded,
+  ``credentials.txt`` as its user dictionary, and the access-control rules);
+- ``credentials.txt``: ``user:password`` lines, read by the router only;
+- ``arbiter.json5``, ``world-N.json5``, one ``AGENT.json5`` per agent (or one per agent group),
+  ``observer.json5``: client configs, each with its own user and password and the CA
+  certificate embedded, so a file is all a machine needs;
+- ``certs/``: a test CA and the router's certificate (made here unless ``--certs`` names a
+  directory that holds ``ca.pem``, ``router.pem`` and ``router.key``; ``ca.key`` never needs
+  to leave the machine that made it);
+- ``lab.json``: who is who (users, their roles, agents and config files), and ``COMMANDS.txt``:
+  the command each process is started with.
+
+What the access control allows (everything else is denied; ``P`` is ``--prefix``):
+
+- a world ``W``: serve queries on ``P/world/W/**`` and hold the token ``P/alive/world/W``;
+- an agent ``A`` (or a group user for each of its agents): serve queries on ``P/agent/A/**``,
+  hold the token ``P/alive/agent/A``, and query ``P/world/*/info`` and ``P/world/*/execute``
+  (not grant, release or anything else of a world);
+- the arbiter: query every world and agent operation, follow ``P/alive/**``, hold
+  ``P/alive/arbiter``, and publish on ``P/results/**`` (nobody else may);
+- an observer: subscribe to ``P/results/**`` and follow ``P/alive/**``.
+
+The rules name the prefix: a process started with another ``--prefix`` joins, but everything
+it tries is denied.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import importlib.util
+import ipaddress
+import json
+import os
+import re
+import secrets
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def _certs_module() -> ModuleType:
+    """deploy/make_test_certs.py, loaded by path (deploy/ is a folder of scripts, not a package)."""
+    path = Path(__file__).with_name("make_test_certs.py")
+    spec = importlib.util.spec_from_file_location("make_test_certs", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def agent_names(count: int) -> list[str]:
+    """The arbiter's default agent names (``arbiter.population.agent_ids``): zero-padded."""
+    width = len(str(count - 1))
+    return [f"agent-{i:0{width}d}" for i in range(count)]
+
+
+@dataclass
+class User:
+    """One Zenoh user: a process (or a host process serving several agents)."""
+
+    name: str
+    role: str  # "arbiter", "world", "agent" or "observer"
+    password: str = field(default_factory=lambda: secrets.token_urlsafe(18))
+    #: the agents (role "agent") or the world (role "world") this user serves
+    serves: list[str] = field(default_factory=list)
+
+
+def _check(name: str, what: str) -> str:
+    if not _NAME.match(name):
+        raise ValueError(f"{what} {name!r} must be letters, digits, '_', '.' or '-'")
+    return name
+
+
+def plan_users(
+    *,
+    agents: Sequence[str],
+    worlds: Sequence[str],
+    groups: dict[str, list[str]] | None = None,
+    agents_per_user: int = 1,
+    observers: Sequence[str] = ("observer",),
+) -> list[User]:
+    """The users of a lab: the arbiter, one per world, agents alone or in groups, observers."""
+    users = [User("arbiter", "arbiter")]
+    users += [User(_check(w, "world id"), "world", serves=[w]) for w in worlds]
+    grouped: set[str] = set()
+    for name, members in (groups or {}).items():
+        unknown = sorted(set(members) - set(agents))
+        if unknown:
+            raise ValueError(f"group {name!r} names agents that are not in the lab: {unknown}")
+        taken = sorted(set(members) & grouped)
+        if taken:
+            raise ValueError(f"group {name!r} repeats agents of another group: {taken}")
+        grouped |= set(members)
+        users.append(User(_check(name, "group name"), "agent", serves=list(members)))
+    rest = [_check(a, "agent id") for a in agents if a not in grouped]
+    if agents_per_user < 1:
+        raise ValueError(f"--agents-per-user must be at least 1, got {agents_per_user}")
+    if agents_per_user == 1:
+        users += [User(a, "agent", serves=[a]) for a in rest]
+    else:
+        for index, start in enumerate(range(0, len(rest), agents_per_user)):
+            chunk = rest[start : start + agents_per_user]
+            users.append(User(f"agents-{index}", "agent", serves=chunk))
+    users += [User(_check(o, "observer name"), "observer") for o in observers]
+    names = [u.name for u in users]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ValueError(f"user names must be unique; repeated: {duplicates}")
+    return users
+
+
+def _rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": keys,
+    }
+
+
+def access_control(users: Sequence[User], prefix: str, *, mtls: bool = False) -> dict[str, Any]:
+    """The router's ``access_control`` section: default deny, one policy per user.
+
+    Flows are seen from the router: ``ingress`` is what a user sends in, ``egress`` what the
+    router hands to it. A query needs ``query`` in from the asker and out to the queryable,
+    and ``reply`` in from the queryable and out to the asker; a publication needs ``put`` in
+    from the publisher and out to each subscriber; a token needs ``liveliness_token`` in from
+    its holder and out to each liveliness subscriber.
+    """
+    p = prefix
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for user in users:
+        u = user.name
+        own: list[dict[str, Any]] = []
+        if user.role in ("world", "agent"):
+            kind = user.role
+            serve = [f"{p}/{kind}/{name}/**" for name in user.serves]
+            tokens = [f"{p}/alive/{kind}/{name}" for name in user.serves]
+            own += [
+                _rule(f"{u}/serve", ["declare_queryable", "reply"], "ingress", serve),
+                _rule(f"{u}/asked", ["query"], "egress", serve),
+                _rule(f"{u}/token", ["liveliness_token"], "ingress", tokens),
+            ]
+        if user.role == "agent":
+            world_ops = [f"{p}/world/*/info", f"{p}/world/*/execute"]
+            own += [
+                _rule(f"{u}/ask-worlds", ["query"], "ingress", world_ops),
+                _rule(f"{u}/world-answers", ["reply"], "egress", world_ops),
+            ]
+        if user.role == "arbiter":
+            everything = [f"{p}/world/*/*", f"{p}/agent/*/*"]
+            own += [
+                _rule(f"{u}/ask", ["query"], "ingress", everything),
+                _rule(f"{u}/answers", ["reply"], "egress", everything),
+                _rule(f"{u}/publish", ["put"], "ingress", [f"{p}/results/**"]),
+                _rule(f"{u}/token", ["liveliness_token"], "ingress", [f"{p}/alive/arbiter"]),
+            ]
+        if user.role in ("arbiter", "observer"):
+            own += [
+                _rule(
+                    f"{u}/follow",
+                    ["declare_liveliness_subscriber", "liveliness_query"],
+                    "ingress",
+                    [f"{p}/alive/**"],
+                ),
+                _rule(f"{u}/tokens", ["liveliness_token"], "egress", [f"{p}/alive/**"]),
+            ]
+        if user.role == "observer":
+            own += [
+                _rule(f"{u}/subscribe", ["declare_subscriber"], "ingress", [f"{p}/results/**"]),
+                _rule(f"{u}/results", ["put"], "egress", [f"{p}/results/**"]),
+            ]
+        subject: dict[str, Any] = {"id": u, "usernames": [u]}
+        if mtls:
+            subject["cert_common_names"] = [u]  # both must match: the password and the cert
+        rules += own
+        subjects.append(subject)
+        policies.append({"id": u, "subjects": [u], "rules": [r["id"] for r in own]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def _b64(path: Path) -> str:
+    return base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+def _host_of(endpoint: str) -> str:
+    match = re.match(r"^tls/(\[[^\]]+\]|[^:\[\]]+):(\d+)$", endpoint)
+    if match is None:
+        raise ValueError(f"the router endpoint must look like tls/HOST:PORT, got {endpoint!r}")
+    return match.group(1).strip("[]")
+
+
+def _san(host: str) -> str:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return f"DNS:{host}"
+    return f"IP:{host}"
+
+
+def router_config(
+    *,
+    listen: str,
+    certs: Path,
+    credentials_path: str,
+    acl: dict[str, Any],
+    mtls: bool,
+) -> dict[str, Any]:
+    """The router's config."""
+    tls: dict[str, Any] = {
+        "listen_certificate_base64": _b64(certs / "router.pem"),
+        "listen_private_key_base64": _b64(certs / "router.key"),
+    }
+    if mtls:
+        tls.update(root_ca_certificate_base64=_b64(certs / "ca.pem"), enable_mtls=True)
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {
+            "link": {"tls": tls},
+            "auth": {"usrpwd": {"dictionary_file": credentials_path}},
+        },
+        "access_control": acl,
+    }
+
+
+def client_config(
+    user: User,
+    *,
+    connect: str,
+    certs: Path,
+    mtls: bool,
+    lease_ms: int,
+    connect_timeout_ms: int | None = None,
+) -> dict[str, Any]:
+    """One user's client config."""
+    tls: dict[str, Any] = {"root_ca_certificate_base64": _b64(certs / "ca.pem")}
+    if mtls:
+        tls.update(
+            enable_mtls=True,
+            connect_certificate_base64=_b64(certs / f"{user.name}.pem"),
+            connect_private_key_base64=_b64(certs / f"{user.name}.key"),
+        )
+    connecting: dict[str, Any] = {"endpoints": [connect]}
+    if connect_timeout_ms is not None:
+        # Keep trying to reach the router this long before giving up (also when it refuses).
+        connecting.update(timeout_ms=connect_timeout_ms, exit_on_failure=True)
+    return {
+        "mode": "client",
+        "connect": connecting,
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {
+            "link": {"tls": tls, "tx": {"lease": lease_ms, "keep_alive": 4}},
+            "auth": {"usrpwd": {"user": user.name, "password": user.password}},
+        },
+    }
+
+
+def _write_secret(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as out:
+        out.write(text)
+    path.chmod(0o600)
+
+
+def _json5(header: str, body: dict[str, Any]) -> str:
+    comment = "".join(f"// {line}\n" if line else "//\n" for line in header.splitlines())
+    return comment + json.dumps(body, indent=2) + "\n"
+
+
+def commands(users: Sequence[User], *, prefix: str) -> list[str]:
+    """The command that starts each process (run in the folder holding its config file)."""
+    lines = ["# the router's host\nimitation router --zenoh-config router.json5"]
+    agents = [a for u in users if u.role == "agent" for a in u.serves]
+    worlds = [w for u in users if u.role == "world" for w in u.serves]
+    for user in users:
+        common = f"--prefix {prefix} --zenoh-config {user.name}.json5"
+        if user.role == "world":
+            lines.append(f"# {user.name}'s host\nimitation world --id {user.serves[0]} {common}")
+        elif user.role == "agent":
+            ids = " ".join(f"--id {a}" for a in user.serves)
+            lines.append(f"# {user.name}'s host\nimitation agent {ids} {common}")
+        elif user.role == "arbiter":
+            named = " ".join(f"--world-id {w}" for w in worlds)
+            default_agents = agents == agent_names(len(agents))
+            agent_opts = "" if default_agents else " " + " ".join(f"--agent-id {a}" for a in agents)
+            lines.append(
+                "# the arbiter's host (add the experiment options: --games, --config FILE ...)\n"
+                f"imitation arbiter --agents {len(agents)} {named}{agent_opts} {common} "
+                f"--out runs/{prefix}"
+            )
+        elif user.role == "observer":
+            lines.append(
+                f"# {user.name}: any machine; a Zenoh session opened with {user.name}.json5 may "
+                f"subscribe to {prefix}/results/** and follow {prefix}/alive/**"
+            )
+    return lines
+
+
+def make_lab(
+    out: Path,
+    *,
+    router: str,
+    prefix: str,
+    agents: Sequence[str],
+    worlds: Sequence[str],
+    groups: dict[str, list[str]] | None = None,
+    agents_per_user: int = 1,
+    observers: Sequence[str] = ("observer",),
+    mtls: bool = False,
+    certs: Path | None = None,
+    router_sans: Sequence[str] = (),
+    listen: str | None = None,
+    credentials_path: str | None = None,
+    lease_ms: int = 1000,
+    connect_timeout_ms: int | None = None,
+) -> dict[str, Any]:
+    """Write the lab's configs into ``out``; returns the manifest (also ``out/lab.json``)."""
+    for chunk in prefix.split("/"):
+        _check(chunk, "prefix chunk")
+    host = _host_of(router)
+    users = plan_users(
+        agents=agents,
+        worlds=worlds,
+        groups=groups,
+        agents_per_user=agents_per_user,
+        observers=observers,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    if certs is None:
+        certs = out / "certs"
+        _certs_module().make_all(
+            certs,
+            router_sans=[_san(host), *router_sans],
+            clients=[u.name for u in users] if mtls else [],
+        )
+    missing = [
+        name
+        for name in ["ca.pem", "router.pem", "router.key"]
+        + ([f"{u.name}.{ext}" for u in users for ext in ("pem", "key")] if mtls else [])
+        if not (certs / name).exists()
+    ]
+    if missing:
+        raise FileNotFoundError(f"{certs} lacks {', '.join(missing)}")
+    credentials = out / "credentials.txt"
+    _write_secret(credentials, "".join(f"{u.name}:{u.password}\n" for u in users))
+    acl = access_control(users, prefix, mtls=mtls)
+    router_body = router_config(
+        listen=listen or router,
+        certs=certs,
+        credentials_path=credentials_path or str(credentials.resolve()),
+        acl=acl,
+        mtls=mtls,
+    )
+    _write_secret(
+        out / "router.json5",
+        _json5(
+            f"The Zenoh router of experiment prefix {prefix!r} (made by make_lab_configs.py).\n"
+            f"Start it on the router's host: imitation router --zenoh-config router.json5\n"
+            "It holds the router's private key: keep it on that host only.",
+            router_body,
+        ),
+    )
+    for user in users:
+        _write_secret(
+            out / f"{user.name}.json5",
+            _json5(
+                f"{user.role} {user.name} of experiment prefix {prefix!r}: start it with\n"
+                f"--prefix {prefix} --zenoh-config {user.name}.json5 (see COMMANDS.txt).\n"
+                "It holds this user's password: keep it on that host only.",
+                client_config(
+                    user,
+                    connect=router,
+                    certs=certs,
+                    mtls=mtls,
+                    lease_ms=lease_ms,
+                    connect_timeout_ms=connect_timeout_ms,
+                ),
+            ),
+        )
+    manifest = {
+        "prefix": prefix,
+        "router": router,
+        "mtls": mtls,
+        "agents": list(agents),
+        "worlds": list(worlds),
+        "users": {
+            u.name: {"role": u.role, "serves": u.serves, "config": f"{u.name}.json5"} for u in users
+        },
+    }
+    (out / "lab.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    (out / "COMMANDS.txt").write_text(
+        "# Copy each config to its machine and start the process in the folder holding it.\n\n"
+        + "\n\n".join(commands(users, prefix=prefix))
+        + "\n"
+    )
+    return manifest
+
+
+def _groups(values: Sequence[str]) -> dict[str, list[str]]:
+    groups: dict[str, list[str]] = {}
+    for value in values:
+        name, sep, members = value.partition("=")
+        if not sep or not members:
+            raise SystemExit(f"--group wants NAME=AGENT,AGENT,..., got {value!r}")
+        if name in groups:
+            raise SystemExit(f"--group {name!r} given twice")
+        groups[name] = [m for m in members.split(",") if m]
+    return groups
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description="Generate TLS + user/password + access-control Zenoh configs for a lab.",
+        epilog="See deploy/README.md for which file goes to which machine.",
+    )
+    parser.add_argument("out", type=Path, help="directory to write the configs into")
+    parser.add_argument(
+        "--router",
+        required=True,
+        metavar="tls/HOST:PORT",
+        help="the router's endpoint as the other machines reach it, e.g. tls/10.1.0.10:7447",
+    )
+    parser.add_argument("--prefix", default="imitation", help="the experiment's key prefix")
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--agents", type=int, metavar="N", help="agents agent-0 ... agent-(N-1)")
+    who.add_argument("--agent-id", action="append", metavar="ID", help="an agent, repeatable")
+    parser.add_argument("--worlds", type=int, default=1, metavar="W", help="worlds (default 1)")
+    parser.add_argument(
+        "--world-id", action="append", metavar="ID", help="a world's name, repeatable"
+    )
+    parser.add_argument(
+        "--group",
+        action="append",
+        default=[],
+        metavar="NAME=ID,ID",
+        help="one user NAME for a process serving these agents (imitation agent --id ID --id "
+        "ID ...), repeatable",
+    )
+    parser.add_argument(
+        "--agents-per-user",
+        type=int,
+        default=1,
+        metavar="K",
+        help="the agents not in a --group share a user K at a time (agents-0, agents-1, ...); "
+        "default 1: every agent its own user and process",
+    )
+    parser.add_argument(
+        "--observer",
+        action="append",
+        metavar="NAME",
+        help="a user that may follow the results (default: one named 'observer')",
+    )
+    parser.add_argument(
+        "--mtls",
+        action="store_true",
+        help="also give every user a client certificate (common name = user name) and make "
+        "the router require it: a user needs both its password and its certificate",
+    )
+    parser.add_argument(
+        "--certs",
+        type=Path,
+        metavar="DIR",
+        help="use ca.pem, router.pem, router.key (and USER.pem/.key with --mtls) from DIR "
+        "instead of making a test CA",
+    )
+    parser.add_argument(
+        "--router-san",
+        action="append",
+        default=[],
+        metavar="SAN",
+        help="another name of the router for its test certificate, e.g. DNS:lab-a",
+    )
+    parser.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="the router's listen endpoint, if its own address differs from the one in --router "
+        "(behind NAT); name one interface, never 0.0.0.0 on a shared network",
+    )
+    parser.add_argument(
+        "--credentials-path",
+        metavar="PATH",
+        help="where credentials.txt will be on the router's host (default: its path here)",
+    )
+    parser.add_argument(
+        "--lease-ms", type=int, default=1000, help="clients' link lease in ms (default 1000)"
+    )
+    parser.add_argument(
+        "--connect-timeout-ms",
+        type=int,
+        metavar="MS",
+        help="clients keep trying to reach the router this long before they give up (default: "
+        "they give up at once); a refused password or certificate also takes this long to show",
+    )
+    args = parser.parse_args(argv)
+    agents = args.agent_id or agent_names(args.agents)
+    worlds = args.world_id or [f"world-{i}" for i in range(args.worlds)]
+    try:
+        manifest = make_lab(
+            args.out,
+            router=args.router,
+            prefix=args.prefix,
+            agents=agents,
+            worlds=worlds,
+            groups=_groups(args.group),
+            agents_per_user=args.agents_per_user,
+            observers=args.observer if args.observer is not None else ["observer"],
+            mtls=args.mtls,
+            certs=args.certs,
+            router_sans=args.router_san,
+            listen=args.listen,
+            credentials_path=args.credentials_path,
+            lease_ms=args.lease_ms,
+            connect_timeout_ms=args.connect_timeout_ms,
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        parser.exit(2, f"make_lab_configs: {exc}\n")
+    sys.stdout.write(
+        f"{len(manifest['users'])} users written to {args.out}; start the processes with the "
+        f"commands in {args.out / 'COMMANDS.txt'}\n"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
