@@ -214,7 +214,12 @@ class Agent:
         game = self._current(game_id)
         if game.concluded:
             raise UnknownGame(f"game {game_id} is already concluded for {self._id}")
-        if not game.cut_short:
+        # An initiator that never judged an imitation was in a game the imitator's empty
+        # memory cut short: like the imitator, it does no other updates.
+        played = not game.cut_short and not (
+            game.start.role is Role.INITIATOR and game.judged is None
+        )
+        if played:
             if game.start.role is Role.IMITATOR and game.start.variant == "imitator-learns":
                 assert game.category_id is not None and game.observation is not None
                 imitator_feedback(

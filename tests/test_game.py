@@ -163,3 +163,14 @@ def test_an_expired_lease_is_refused() -> None:
     clock[0] = 105.0
     with pytest.raises(LeaseRefused, match="expired"):
         world.execute(action, space="cartesian", key=_key(), lease=lease.token, performer="a")
+
+
+def test_a_game_cut_short_by_an_empty_memory_runs_no_other_updates() -> None:
+    world = quiet_world()
+    a, b = agents_on(world, ["a", "b"], GameParams(add_probability=1.0))
+    _play(world, a, b, 1)  # a was empty: it adds one category, nothing else happens
+    assert (a.size(), b.size()) == (1, 0)
+    _play(world, a, b, 2)  # b was empty: it adds findaction(O1); neither does other updates
+    assert (a.size(), b.size()) == (1, 1)
+    _play(world, a, b, 3)  # a whole game: both do other updates (add with probability 1)
+    assert (a.size(), b.size()) == (2, 2)

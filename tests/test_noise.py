@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from world.noise import NoiseModel
+from world.noise import MEASURED_NOISE_FILE, NoiseModel
 
 
 def clean_path(count: int = 30) -> np.ndarray:
@@ -39,7 +40,12 @@ def test_validation(kwargs: dict[str, object], name: str) -> None:
 
 def test_defaults_and_none() -> None:
     model = NoiseModel()
-    assert (model.jitter, model.offset, model.drop_probability) == (0.010, 0.008, 0.02)
+    measured = json.loads(MEASURED_NOISE_FILE.read_text())["noise_model"]
+    assert (model.jitter, model.offset, model.drop_probability) == (
+        measured["jitter"],
+        measured["offset"],
+        measured["drop_probability"],
+    )
     assert NoiseModel.none() == NoiseModel(jitter=0.0, offset=0.0, drop_probability=0.0)
 
 
@@ -73,8 +79,10 @@ def test_models_with_equal_generators_drop_the_same_frames() -> None:
     clean = clean_path(60)
     quiet = NoiseModel(jitter=0.0, offset=0.0, drop_probability=0.3)
     loud = NoiseModel(jitter=0.05, offset=0.02, drop_probability=0.3)
-    assert quiet.apply(clean, np.random.default_rng(5)).shape == \
-        loud.apply(clean, np.random.default_rng(5)).shape
+    assert (
+        quiet.apply(clean, np.random.default_rng(5)).shape
+        == loud.apply(clean, np.random.default_rng(5)).shape
+    )
 
 
 def test_jitter_statistics() -> None:
@@ -94,8 +102,9 @@ def test_offset_statistics() -> None:
     for _ in range(3000):
         residual = model.apply(clean, rng) - clean
         # One offset per execution, the same in every frame.
-        np.testing.assert_allclose(residual, np.broadcast_to(residual[0], residual.shape),
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            residual, np.broadcast_to(residual[0], residual.shape), atol=1e-15
+        )
         offsets.append(residual[0])
     assert np.std(offsets) == pytest.approx(0.008, rel=0.05)
 

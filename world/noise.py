@@ -16,12 +16,25 @@ keeps every observation at two frames or more and keeps the endpoints that ``Sin
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from world.types import FloatArray
+
+#: the noise fitted from the vision pipeline by benchmarks/fit_noise.py
+MEASURED_NOISE_FILE = Path(__file__).with_name("measured_noise.json")
+
+
+def _measured() -> dict[str, float]:
+    model = json.loads(MEASURED_NOISE_FILE.read_text())["noise_model"]
+    return {name: float(model[name]) for name in ("jitter", "offset", "drop_probability")}
+
+
+_MEASURED = _measured()
 
 
 def _as_float(name: str, value: object) -> float:
@@ -38,19 +51,21 @@ def _as_float(name: str, value: object) -> float:
 class NoiseModel:
     """Gaussian offset and jitter (standard deviations per axis, metres) and frame drops.
 
-    The defaults are provisional: a later task fits them to the pybullet vision pipeline.
-    They sit at the upper end of its first measurements (14-20 mm median error, 7-13 mm of it
-    frame-to-frame jitter): per axis, 10 mm of jitter and 8 mm of offset give a median 3-D
-    error of about 20 mm, of which the jitter alone is about 15 mm.
+    The defaults are measured, not guessed: ``benchmarks/fit_noise.py`` runs the pybullet
+    world's vision pipeline over many actions, fits these three parameters against the
+    simulator's ground truth and writes them to ``world/measured_noise.json``, which is read
+    here (320 x 240: jitter 1.45 mm, offset 0.65 mm, no lost frames; a median 3-D error of
+    1.6 mm). The simulated scene has none of a lab's disturbances, so a real head will be
+    noisier: docs/results.md shows how success and repertoire size change with noise.
 
     :meth:`apply` always draws the same numbers in the same order (offset, then jitter, then
     drops) whatever the parameters, so two models given equal generators share their random
     numbers: changing ``jitter`` does not change which frames drop.
     """
 
-    jitter: float = 0.010
-    offset: float = 0.008
-    drop_probability: float = 0.02
+    jitter: float = _MEASURED["jitter"]
+    offset: float = _MEASURED["offset"]
+    drop_probability: float = _MEASURED["drop_probability"]
 
     def __post_init__(self) -> None:
         for name in ("jitter", "offset"):
