@@ -19,6 +19,7 @@ import zenoh
 from agents.agent import Agent
 from agents.params import GameParams
 from agents.persistence import load_memory, save_memory
+from protocol.errors import BadRequest
 from protocol.keys import Keys, check_name
 from protocol.rpc import Service
 from protocol.wire import (
@@ -128,7 +129,10 @@ class AgentService:
         }
 
     def _reset(self, body: dict[str, Any]) -> dict[str, Any]:
-        self.agent.reset(field(body, "run", "int"))
+        run = field(body, "run", "int")
+        if run < 0:
+            raise BadRequest(f"run must be >= 0, got {run}")
+        self.agent.reset(run)
         self._save(force=True)
         return {}
 

@@ -264,16 +264,7 @@ class DistributedArbiter:
             for thread in threads:
                 thread.join(timeout=self.timeout * 3 + 5)
         result.final_sizes = [recorder.sizes[a] for a in self.agent_ids]
-        world = self.worlds[self.world_ids[0]]
-        result.baseline_success = random_baseline_success(
-            world,
-            world_id=self.world_ids[0],
-            sizes=result.final_sizes,
-            space=config.action_space,
-            games=config.baseline_games,
-            run=run,
-            run_seed=run_seed,
-        )
+        result.baseline_success = self._baseline(run, run_seed, result.final_sizes)
         result.wall_seconds = time.perf_counter() - began
         if self.journal is not None:
             self.journal.run_finished(
@@ -281,6 +272,32 @@ class DistributedArbiter:
             )
         self.event("run-finished", run=run, games=len(result.games), voided=self.voided)
         return result
+
+    def _baseline(self, run: int, run_seed: int, sizes: list[int]) -> float:
+        """The random baseline, measured on a world that is there (NaN, with a warning, if
+        none is within the timeout or the measurement fails: the run's games are kept)."""
+        deadline = time.monotonic() + self.timeout
+        while True:
+            live = [w for w in self.world_ids if w in self.membership.live("world")]
+            if live or time.monotonic() >= deadline or self.stop.is_set():
+                break
+            self.membership.wait_change(timeout=0.2)
+        if not live:
+            logger.warning("no world for the random baseline of run %d: recorded as NaN", run)
+            return float("nan")
+        try:
+            return random_baseline_success(
+                self.worlds[live[0]],
+                world_id=live[0],
+                sizes=sizes,
+                space=self.config.action_space,
+                games=self.config.baseline_games,
+                run=run,
+                run_seed=run_seed,
+            )
+        except GameError as exc:
+            logger.warning("the random baseline of run %d failed (%s): recorded as NaN", run, exc)
+            return float("nan")
 
     def _repertoires(self) -> list[Any]:
         live = self.membership.live("agent")
@@ -321,23 +338,21 @@ class DistributedArbiter:
         """The next game for this world: number, initiator, imitator and the population size
         the pair was drawn from; None when no game is left."""
         with schedule.changed:
-            while not schedule.retry and schedule.games >= schedule.next_number > schedule.limit:
+            # Take a number only when this world and two agents are there and the number is
+            # inside the open window: a thread of a world that is gone must not hold one.
+            while True:
                 if self.stop.is_set():
                     return None
+                if not schedule.retry and schedule.next_number > schedule.games:
+                    return None
+                live_agents = sorted(self.membership.live("agent") & set(self.agent_ids))
+                ready = world_id in self.membership.live("world") and len(live_agents) >= 2
+                if ready and (schedule.retry or schedule.next_number <= schedule.limit):
+                    break
                 schedule.changed.wait(timeout=0.2)
-            if self.stop.is_set() or not (schedule.retry or schedule.next_number <= schedule.games):
-                return None
             number = heapq.heappop(schedule.retry) if schedule.retry else schedule.next_number
             if number == schedule.next_number:
                 schedule.next_number += 1
-            # Draw among the agents that are there; wait for the world and two agents.
-            while True:
-                live_agents = sorted(self.membership.live("agent") & set(self.agent_ids))
-                if self.stop.is_set():
-                    return None
-                if world_id in self.membership.live("world") and len(live_agents) >= 2:
-                    break
-                schedule.changed.wait(timeout=0.2)
             i, m = pairing.draw(len(live_agents))
             initiator, imitator = live_agents[i], live_agents[m]
             while initiator in schedule.busy or imitator in schedule.busy:

@@ -94,7 +94,10 @@ class Pending:
             if reply.err is not None:
                 decode_reply(reply.err.payload.to_bytes())  # raises the reported error
             raise GameError(f"{self.key} answered with an error that has no code")
-        raise PeerGone(f"no answer from {self.key} within {self.timeout:g} s")
+        raise PeerGone(
+            f"no answer from {self.key}: nobody serves it, or no answer came "
+            f"within {self.timeout:g} s"
+        )
 
 
 def submit(session: zenoh.Session, key: str, body: dict[str, Any], *, timeout: float) -> Pending:

@@ -1,0 +1,390 @@
+"""Zenoh on this machine: the query round trip, and the game rate of ``imitation up`` against
+``imitation simulate`` for the same configuration, measured side by side in one run.
+
+    python benchmarks/bench_zenoh.py                    # 2,000 queries, 2,000 games, 3 repeats
+    python benchmarks/bench_zenoh.py --games 1000 --repeats 1
+
+(a) Round trip: a router process (``imitation router``), an echo queryable in a child process
+started as a new program (this file, ``echo`` mode), and the querier here, all on loopback on a
+free port; a raw echo (the reply sent from the callback) and the project's own request/reply
+path (``protocol.rpc``: msgpack, a service thread) are timed query by query.
+
+(b) Game rate: ``imitation up`` and ``imitation simulate`` with the same configuration (no
+random baseline, so only the games are timed), 1 world with 2 agents (serial games) and 4
+worlds with 8 agents (games at once). ``up``'s time is the arbiter's own time for the run
+(from its journal: the run's games and windows); ``simulate``'s is summary.json's
+``wall_seconds`` (the run in one process). The serial game cost is then given in units of the
+median round trip; the target is at most 12 round trips per serial game.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from protocol.connection import Connection  # noqa: E402
+from protocol.lifecycle import stop_on_signals  # noqa: E402
+from protocol.rpc import Service, call  # noqa: E402
+
+PREFIX = "bench"
+RAW_KEY = f"{PREFIX}/echo/raw"
+SERVICE_BASE = f"{PREFIX}/echo/svc"
+READY_KEY = f"{PREFIX}/alive/echo"
+TARGET_ROUND_TRIPS = 12
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def wait_listening(port: int, process: subprocess.Popen[bytes], timeout: float = 30) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"the router exited with code {process.returncode}")
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise RuntimeError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+
+
+# -- the echo child -----------------------------------------------------------------------------
+
+
+def serve_echo(endpoint: str) -> int:
+    """The child: a raw echo queryable and an rpc echo service, until SIGTERM."""
+    stop = stop_on_signals()
+    session = Connection(mode="client", connect=(endpoint,), prefix=PREFIX).open()
+    try:
+
+        def echo(query: object) -> None:
+            try:
+                payload = query.payload  # type: ignore[attr-defined]
+                query.reply(query.key_expr, payload.to_bytes() if payload else b"")  # type: ignore[attr-defined]
+            except Exception as exc:  # never let a callback raise
+                print(f"echo failed: {exc!r}", file=sys.stderr)
+
+        queryable = session.declare_queryable(RAW_KEY, echo)
+        service = Service(session, SERVICE_BASE, {"echo": lambda body: body}, name="echo")
+        token = session.liveliness().declare_token(READY_KEY)
+        try:
+            stop.wait()
+        finally:
+            token.undeclare()
+            service.close()
+            queryable.undeclare()
+    finally:
+        session.close()
+    return 0
+
+
+# -- (a) the round trip -------------------------------------------------------------------------
+
+
+def _times(count: int, once: Callable[[], None]) -> list[float]:
+    out = []
+    for _ in range(count):
+        began = time.perf_counter()
+        once()
+        out.append(time.perf_counter() - began)
+    return out
+
+
+def round_trips(queries: int) -> dict[str, list[float]]:
+    """Seconds per query: raw echo and the project's rpc, querier -> router -> echo child."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    python = sys.executable
+    router = subprocess.Popen(
+        [python, "-m", "arbiter.cli", "router", "--listen", endpoint],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    echo: subprocess.Popen[bytes] | None = None
+    try:
+        wait_listening(port, router)
+        echo = subprocess.Popen(
+            [python, str(Path(__file__).resolve()), "echo", "--connect", endpoint],
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+        )
+        session = Connection(mode="client", connect=(endpoint,), prefix=PREFIX).open()
+        try:
+            ready = threading.Event()
+            subscriber = session.liveliness().declare_subscriber(
+                READY_KEY, lambda _sample: ready.set(), history=True
+            )
+            if not ready.wait(60):
+                raise RuntimeError("the echo child did not come up within 60 s")
+            payload = bytes(64)
+
+            def raw() -> None:
+                replies = list(session.get(RAW_KEY, payload=payload, timeout=5))
+                if len(replies) != 1 or replies[0].ok is None:
+                    raise RuntimeError(f"raw echo answered {replies!r}")
+
+            body = {"x": np.zeros(8)}
+
+            def rpc() -> None:
+                call(session, f"{SERVICE_BASE}/echo", body, timeout=5)
+
+            _times(200, raw)  # warm up the routes
+            _times(200, rpc)
+            result = {"raw echo queryable": _times(queries, raw)}
+            result["project rpc (msgpack + service thread)"] = _times(queries, rpc)
+            subscriber.undeclare()
+            return result
+        finally:
+            session.close()
+    finally:
+        for process in (echo, router):
+            if process is not None and process.poll() is None:
+                process.terminate()
+                try:
+                    process.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+
+
+# -- (c) what a game asks -----------------------------------------------------------------------
+
+
+def queries_per_game(games: int = 300, seed: int = 1) -> dict[str, float]:
+    """Queries of each operation per game, counted in a distributed run of 2 agents and 1
+    world served in this process (real sessions through a router on a free loopback port)."""
+    from collections import Counter
+
+    import protocol.rpc as rpc
+    from agents.serve import AgentService
+    from arbiter.config import resolve
+    from arbiter.distributed import DistributedArbiter
+    from arbiter.population import agent_ids, make_backend
+    from world.seeding import run_seeds
+    from world.serve import WorldService
+    from world.world import World
+
+    config = resolve(overrides={"agents": 2, "games": games, "seed": seed, "baseline_games": 0})
+    counts: Counter[str] = Counter()
+    original = rpc.Pending.__init__
+
+    def counting(self: rpc.Pending, session: object, key: str, body: object, **kw: float) -> None:
+        counts[key.rsplit("/", 1)[-1]] += 1
+        original(self, session, key, body, **kw)  # type: ignore[arg-type]
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = Connection(mode="router", listen=(endpoint,)).open()
+    sessions = []
+    try:
+        connection = Connection(mode="client", connect=(endpoint,), prefix="count")
+        keys = connection.keys
+        sessions = [connection.open() for _ in range(4)]
+        world = WorldService(sessions[0], keys, World(make_backend(config)))
+        names = agent_ids(2)
+        agents = [
+            AgentService(s, keys, n, params=config.game)
+            for s, n in zip(sessions[1:3], names, strict=False)
+        ]
+        arbiter = DistributedArbiter(
+            sessions[3], keys, config, agent_ids=names, world_ids=["world-0"]
+        )
+        try:
+            arbiter.wait_for_population(30)
+            rpc.Pending.__init__ = counting  # type: ignore[method-assign]
+            try:
+                arbiter.play_run(0, run_seeds(seed, 1)[0])
+            finally:
+                rpc.Pending.__init__ = original  # type: ignore[method-assign]
+        finally:
+            arbiter.close()
+            for agent in agents:
+                agent.close()
+            world.close()
+    finally:
+        for session in sessions:
+            session.close()
+        router.close()
+    return {operation: count / games for operation, count in counts.most_common()}
+
+
+# -- (b) the game rate --------------------------------------------------------------------------
+
+
+def _imitation(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    done = subprocess.run(
+        [sys.executable, "-m", "arbiter.cli", *argv],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(
+            f"imitation {argv[0]} failed ({done.returncode}):\n{done.stderr[-3000:]}"
+        )
+    return done
+
+
+def _run_seconds_from_journal(out: Path) -> float:
+    for line in (out / "journal.csv").read_text().splitlines():
+        if line.startswith("finished,"):
+            return float(line.split(",")[3])
+    raise RuntimeError(f"{out} has no finished run in its journal")
+
+
+def game_rates(
+    scratch: Path, *, agents: int, worlds: int, games: int, repeats: int, seed: int
+) -> dict[str, object]:
+    """Seconds of the run (median of ``repeats``) for up and simulate, interleaved."""
+    common = [
+        "--agents",
+        str(agents),
+        "--games",
+        str(games),
+        "--baseline-games",
+        "0",
+        "--seed",
+        str(seed),
+    ]
+    up_seconds, up_wall, simulate_seconds = [], [], []
+    identical = []
+    for repeat in range(repeats):
+        tag = f"a{agents}-w{worlds}-{repeat}"
+        up_out, sim_out = scratch / f"up-{tag}", scratch / f"sim-{tag}"
+        began = time.perf_counter()
+        _imitation(["up", *common, "--worlds", str(worlds), "--out", str(up_out)])
+        up_wall.append(time.perf_counter() - began)
+        up_seconds.append(_run_seconds_from_journal(up_out))
+        _imitation(["simulate", *common, "--workers", "1", "--out", str(sim_out)])
+        simulate_seconds.append(json.loads((sim_out / "summary.json").read_text())["wall_seconds"])
+        identical.append(
+            (up_out / "games.csv").read_bytes() == (sim_out / "games.csv").read_bytes()
+        )
+    return {
+        "up": statistics.median(up_seconds),
+        "up_wall": statistics.median(up_wall),
+        "simulate": statistics.median(simulate_seconds),
+        "identical": identical,
+        "up_all": up_seconds,
+        "simulate_all": simulate_seconds,
+    }
+
+
+def _us(seconds: float) -> str:
+    return f"{seconds * 1e6:8.0f} us"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="mode")
+    echo = sub.add_parser("echo", help="(internal) serve the echo queryables")
+    echo.add_argument("--connect", required=True)
+    parser.add_argument("--queries", type=int, default=2000)
+    parser.add_argument("--games", type=int, default=2000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--skip-games", action="store_true", help="only the round trip")
+    args = parser.parse_args(argv)
+    if args.mode == "echo":
+        return serve_echo(args.connect)
+
+    print(
+        f"Zenoh query round trip: querier -> router -> echo child, 3 processes on loopback, "
+        f"{args.queries} queries after 200 warm-up"
+    )
+    trips = round_trips(args.queries)
+    print(f"  {'path':40s} {'median':>11s} {'p90':>11s} {'p99':>11s}")
+    for name, values in trips.items():
+        array = np.asarray(values)
+        print(
+            f"  {name:40s} {_us(float(np.median(array)))} "
+            f"{_us(float(np.percentile(array, 90)))} {_us(float(np.percentile(array, 99)))}"
+        )
+    rtt = float(np.median(trips["raw echo queryable"]))
+    rpc_rtt = float(np.median(trips["project rpc (msgpack + service thread)"]))
+    print()
+    asked = queries_per_game(seed=args.seed)
+    total = sum(asked.values())
+    overlapped = asked.get("conclude", 0) / 2 + asked.get("commit", 0) / 2
+    print(
+        f"Queries per game (2 agents, 1 world, counted in process): {total:.2f} in all, "
+        f"{total - overlapped:.2f} one after another (the two conclude and the two commit "
+        "overlap)"
+    )
+    print("  " + ", ".join(f"{op} {n:.2f}" for op, n in asked.items()))
+    if args.skip_games:
+        return 0
+
+    settings = [(2, 1), (8, 4)]
+    print()
+    print(
+        f"Game rate, {args.games} games a run, no baseline, median of {args.repeats} "
+        f"(up and simulate interleaved)"
+    )
+    header = (
+        f"  {'setting':20s} {'simulate':>12s} {'up':>12s} {'up/sim':>7s} "
+        f"{'up ms/game':>10s} {'RTTs/game':>9s} {'up wall':>8s}  same games"
+    )
+    print(header)
+    serial_ms = None
+    with tempfile.TemporaryDirectory(prefix="bench-zenoh-") as scratch:
+        for agents, worlds in settings:
+            rates = game_rates(
+                Path(scratch),
+                agents=agents,
+                worlds=worlds,
+                games=args.games,
+                repeats=args.repeats,
+                seed=args.seed,
+            )
+            up_s, sim_s = float(rates["up"]), float(rates["simulate"])  # type: ignore[arg-type]
+            per_game = up_s / args.games
+            if worlds == 1:
+                serial_ms = per_game * 1e3
+            same = rates["identical"]
+            print(
+                f"  {f'{agents} agents, {worlds} world' + ('s' if worlds > 1 else ''):20s} "
+                f"{args.games / sim_s:8.0f} g/s {args.games / up_s:8.0f} g/s "
+                f"{sim_s / up_s:7.2f} {per_game * 1e3:10.2f} {per_game / rtt:9.1f} "
+                f"{float(rates['up_wall']):7.1f}s  "  # type: ignore[arg-type]
+                f"{'yes' if all(same) else 'no'} {same}"  # type: ignore[arg-type]
+            )
+            up_runs = ", ".join(f"{v:.2f}" for v in rates["up_all"])  # type: ignore[attr-defined]
+            sim_runs = ", ".join(f"{v:.2f}" for v in rates["simulate_all"])  # type: ignore[attr-defined]
+            print(f"      each run (s): up {up_runs}; simulate {sim_runs}")
+    assert serial_ms is not None
+    print()
+    print(
+        f"Serial game cost (1 world): {serial_ms:.2f} ms = {serial_ms / (rtt * 1e3):.1f} raw "
+        f"round trips of {rtt * 1e6:.0f} us ({serial_ms / (rpc_rtt * 1e3):.1f} project-rpc "
+        f"round trips of {rpc_rtt * 1e6:.0f} us); target at most {TARGET_ROUND_TRIPS} -> "
+        f"{'met' if serial_ms / (rtt * 1e3) <= TARGET_ROUND_TRIPS else 'NOT met'}"
+    )
+    print(
+        "  (up's time is its arbiter's run from the journal; 'up wall' is the whole command, "
+        "with process start-up and shut-down; 'same games': games.csv byte-identical)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""An agent dying mid-game, in this process: its session is closed while it is in a game.
+
+The game is voided and played again with the agents that are there; the survivor keeps nothing
+of the voided game; the run goes on without the dead agent; the agent comes back from its
+memory file (saved after every commit here) and plays again; every game is played exactly once.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+from zenoh_fixtures import (
+    EventLog,
+    RunInThread,
+    client,
+    memory_snapshot,
+    opened,
+    population,
+    wait_until,
+    zenoh_router,
+)
+
+from agents.persistence import load_memory
+from arbiter.config import resolve
+from arbiter.membership import Membership
+from protocol.errors import PeerGone
+
+pytestmark = pytest.mark.timeout(90)
+
+KILL_AT = 100
+
+
+class _Tripwire:
+    """Wraps every agent: snapshots at the start of a game and after an abort, and kills the
+    first initiator that is asked for its judgement in game KILL_AT or later."""
+
+    def __init__(self, pop: Any) -> None:
+        self.pop = pop
+        self.before: dict[tuple[str, int], Any] = {}
+        self.after_abort: dict[tuple[str, int], tuple[Any, bool]] = {}
+        self.victim: tuple[str, int, Any] | None = None  # id, game, committed memory
+        self.asked = threading.Event()
+        self.killed = threading.Event()
+        for agent_id, service in pop.agent_services.items():
+            self._wrap(agent_id, service.agent)
+
+    def _wrap(self, agent_id: str, agent: Any) -> None:
+        initiate, imitate, judge, abort = agent.initiate, agent.imitate, agent.judge, agent.abort
+
+        def snapshot_initiate(start: Any) -> Any:
+            self.before[(agent_id, start.game.game)] = memory_snapshot(agent)
+            return initiate(start)
+
+        def snapshot_imitate(start: Any, observation: Any) -> Any:
+            self.before[(agent_id, start.game.game)] = memory_snapshot(agent)
+            return imitate(start, observation)
+
+        def deadly_judge(game: Any, observation: Any) -> Any:
+            if game.game >= KILL_AT and self.victim is None:
+                self.victim = (agent_id, game.game, memory_snapshot(agent))
+                self.asked.set()
+                self.killed.wait(10)  # the test closes this agent's session meanwhile
+                raise PeerGone(f"{agent_id} died in game {game.game}")
+            return judge(game, observation)
+
+        def snapshot_abort(game: Any) -> None:
+            abort(game)
+            self.after_abort[(agent_id, game.game)] = (memory_snapshot(agent), agent.busy)
+
+        agent.initiate, agent.imitate = snapshot_initiate, snapshot_imitate
+        agent.judge, agent.abort = deadly_judge, snapshot_abort
+
+
+def test_an_agent_dying_mid_game_voids_it_and_the_run_goes_on(tmp_path: Path) -> None:
+    config = resolve(
+        overrides={"agents": 3, "games": 400, "seed": 2, "baseline_games": 0, "workers": 1}
+    )
+    options = {"memory_dir": tmp_path, "save_interval": 0.0, "timeout": 3.0}
+    with zenoh_router() as endpoint, population(endpoint, "loss", config, **options) as pop:
+        assert pop.arbiter is not None
+        with opened(client(endpoint, "loss")) as watcher:
+            events = EventLog(watcher, pop.keys.events)
+            trip = _Tripwire(pop)
+            runner = RunInThread(pop.arbiter, config).start()
+            assert trip.asked.wait(30), "no game reached its judgement"
+            assert trip.victim is not None
+            victim, number, committed = trip.victim
+            pop.kill(f"agent:{victim}")
+            trip.killed.set()
+
+            void = events.wait_for(
+                lambda e: e.get("event") == "game-voided" and e.get("game") == number,
+                timeout=10,
+                what=f"game {number} voided",
+            )
+            assert void["initiator"] == victim
+            survivor = void["imitator"]
+            # the survivor was told to abort and holds exactly what it held before the game
+            assert trip.after_abort[(survivor, number)] == (trip.before[(survivor, number)], False)
+            events.wait_for(
+                lambda e: e.get("event") == "agent-left" and e.get("agent") == victim,
+                timeout=10,
+                what=f"{victim} left",
+            )
+            # the run goes on with the two others: the voided number again, and more
+            runner.wait_games(number + 50, timeout=30)
+            absent = runner.games[number - 1 : number + 50]
+            assert all(victim not in (r.initiator, r.imitator) for r in absent)
+
+            # the dead agent's file holds its last committed memory, the voided game not in it
+            run, memory = load_memory(tmp_path / f"{victim}.msgpack", agent_id=victim)
+            assert len(memory) > 0
+            back = pop.start_agent(victim)
+            assert memory_snapshot(back.agent) == committed
+            assert (run, len(memory)) == (0, back.agent.size())
+
+            result = runner.join(60)
+            events.close()
+        voided = pop.arbiter.voided
+    numbers = [r.game.game for r in result.games]
+    assert numbers == list(range(1, config.games + 1))
+    assert voided >= 1
+    rejoined = result.games[number + 50 :]
+    assert any(victim in (r.initiator, r.imitator) for r in rejoined), "it never played again"
+
+
+def test_an_agent_that_leaves_and_comes_back_while_the_others_play_is_announced(
+    tmp_path: Path,
+) -> None:
+    config = resolve(
+        overrides={"agents": 3, "games": 300, "seed": 9, "baseline_games": 0, "workers": 1}
+    )
+    options = {"memory_dir": tmp_path, "save_interval": 0.0, "timeout": 3.0}
+    with zenoh_router() as endpoint, population(endpoint, "rejoin", config, **options) as pop:
+        assert pop.arbiter is not None
+        with opened(client(endpoint, "rejoin")) as watcher:
+            events = EventLog(watcher, pop.keys.events)
+            membership = Membership(watcher, pop.keys)
+            runner = RunInThread(pop.arbiter, config).start()
+            runner.wait_games(100, timeout=30)
+            pop.kill("agent:agent-2")
+            wait_until(
+                lambda: "agent-2" not in membership.live("agent"), timeout=10, what="agent-2 gone"
+            )
+            runner.wait_games(len(runner.games) + 30, timeout=30)
+            back = len(runner.games)
+            assert pop.start_agent("agent-2").agent.size() > 0
+            assert membership.wait_for(agents={"agent-2"}, worlds=0, timeout=10)
+            result = runner.join(60)
+            membership.close()
+            events.close()
+    # it did come back and play (so the run went on without it, then with it) ...
+    assert any("agent-2" in (r.initiator, r.imitator) for r in result.games[back + 10 :])
+    # ... and the arbiter said so
+    said = [(e["event"], e.get("agent")) for e in events.events if "agent" in e]
+    assert said == [("agent-left", "agent-2"), ("agent-rejoined", "agent-2")], said
