@@ -29,7 +29,7 @@ from arbiter.measures import WindowRecorder, WindowRow
 from arbiter.membership import Membership
 from arbiter.run import Pairing, RunResult
 from protocol.codec import encode
-from protocol.errors import GameError
+from protocol.errors import GameError, WorldLeased
 from protocol.keys import Keys
 from protocol.messages import GameId
 from protocol.wire import game_id_from_wire
@@ -399,6 +399,13 @@ class DistributedArbiter:
                 # A participant that timed out may still hold the game staged.
                 for name in (initiator, imitator):
                     self._settle(name, run)
+                if isinstance(void.cause, WorldLeased):
+                    # Only this thread leases this world: the lease is one whose release got
+                    # lost (the world or the link was away). End it rather than wait it out.
+                    try:
+                        world.revoke()
+                    except GameError as exc:
+                        logger.warning("could not revoke a stale lease on %s: %s", world_id, exc)
                 if self.journal is not None:
                     self.journal.void(void.game, initiator, imitator, drawn_from=population)
                 with schedule.changed:

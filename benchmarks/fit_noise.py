@@ -15,7 +15,8 @@ compares it frame by frame with the simulator's gripper centre, and fits
   dropped, in either world).
 
 Prints the fit and the error summary, and writes them as JSON (default
-``world/measured_noise.json``). That file is where the kinematic world's default noise comes from (world/noise.py reads it).
+``world/measured_noise.json``). That file is where the kinematic world's default noise
+comes from: world/noise.py reads it.
 """
 
 from __future__ import annotations

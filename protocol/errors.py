@@ -27,6 +27,12 @@ class Busy(GameError):
     code = "busy"
 
 
+class WorldLeased(Busy):
+    """The world's arm is leased for another game."""
+
+    code = "leased"
+
+
 class LeaseRefused(GameError):
     """Arm or camera use without a valid lease: missing, forged, expired or for another game."""
 
@@ -58,6 +64,7 @@ ERRORS: dict[str, type[GameError]] = {
         BadRequest,
         UnknownGame,
         Busy,
+        WorldLeased,
         LeaseRefused,
         Unreachable,
         ObservationLost,

@@ -664,7 +664,7 @@ def test_execute_under_a_lease_that_does_not_cover_the_request_is_refused(rig: R
         far = np.array([[5.0, 5.0, 5.0], [6.0, 6.0, 6.0]])  # metres away from a 0.5 m arm
         expect_error(rig, key, _execute(rig, lease, action=far), "unreachable", ("outside",))
         # a second lease while this one is active
-        expect_error(rig, rig.key("world", "grant"), _grant(rig), "busy", ("leased for game",))
+        expect_error(rig, rig.key("world", "grant"), _grant(rig), "leased", ("leased for game",))
         # and the lease itself still works: the world was not left in a bad state
         reply = call(rig.session, key, {**_decoded(_execute(rig, lease))}, timeout=5)
         assert reply["observation"].shape[1] == 3

@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from protocol.errors import BadRequest, Busy, LeaseRefused
+from protocol.errors import BadRequest, LeaseRefused, WorldLeased
 from protocol.messages import Lease
 from world.types import ExecutionKey
 
@@ -48,7 +48,7 @@ class LeaseBook:
             raise BadRequest("lease token is too short to be unguessable (16 characters at least)")
         active = self._active()
         if active is not None and active.lease.token != lease.token:
-            raise Busy(f"world {self.world_id} is leased for game {active.lease.game}")
+            raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
         self._current = _Granted(lease, self._clock() + lease.duration)
 
     def release(self, token: str) -> None:
