@@ -39,6 +39,8 @@ logger = logging.getLogger(__name__)
 
 #: a game voided this many times in a row stops the run: something refuses every try
 MAX_CONSECUTIVE_VOIDS = 50
+#: how many of the latest decided games the arbiter remembers for settling staged games
+DECIDED_KEPT = 10_000
 
 
 @dataclass
@@ -89,7 +91,9 @@ class DistributedArbiter:
         # agent still holding a staged game is told to do with it.
         self._games_lock = threading.Lock()
         self._in_flight: set[GameId] = set()
-        self._decided: set[GameId] = set()
+        # Only recent games can still be staged somewhere: a bounded memory of them keeps the
+        # arbiter's footprint steady over long runs.
+        self._decided: dict[GameId, None] = {}
 
     def publish(self, key: str, body: dict[str, Any]) -> None:
         """Publish a result or event for anyone following the run."""
@@ -125,7 +129,7 @@ class DistributedArbiter:
                 logger.warning("could not revoke the leases of %s: %s", world.world_id, exc)
         with self._games_lock:
             self._in_flight.clear()
-            self._decided = {record.game for record in log.games} if log is not None else set()
+            self._decided = dict.fromkeys(r.game for r in log.games[-DECIDED_KEPT:]) if log else {}
         for agent_id, agent in self.agents.items():
             if log is None:
                 agent.reset(run)
@@ -443,7 +447,9 @@ class DistributedArbiter:
             if self.journal is not None:
                 self.journal.game(record, drawn_from=population)
             with self._games_lock:
-                self._decided.add(record.game)
+                self._decided[record.game] = None
+                if len(self._decided) > DECIDED_KEPT:
+                    del self._decided[next(iter(self._decided))]
 
         return decided
 

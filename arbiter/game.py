@@ -20,7 +20,7 @@ from world.types import ActionSpace
 logger = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class GameRecord:
     """The outcome of one played game and the two participants' repertoire sizes after it."""
 

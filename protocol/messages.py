@@ -24,7 +24,7 @@ class Role(IntEnum):
     OBSERVER = 2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class GameId:
     """One game of one run."""
 
