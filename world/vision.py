@@ -150,6 +150,12 @@ class VisionParams:
       for cameras whose images are too poor to match).
     - ``row_tolerance``: in the fallback, the right region's centre may lie this many pixels
       off the left one's row (the images are rectified, so it should be on the same row).
+    - ``min_area_ratio``: the gripper regions of the two images must be about as large (the
+      smaller at least this fraction of the larger), or the frame is dropped: both cameras
+      must see the whole gripper, not one of them a part beside an occluder.
+    - ``match_channel``: the colour channel StereoSGBM matches on.
+    - ``disparity_spread``: disparities further than this (pixels) from the region's median
+      are left out as border mismatches.
     """
 
     hue: tuple[int, int] = (140, 160)
@@ -167,6 +173,7 @@ class VisionParams:
     row_tolerance: float = 3.0
     match_channel: MatchChannel = "green"
     disparity_spread: float = 2.0
+    min_area_ratio: float = 0.7
 
     def __post_init__(self) -> None:
         low, high = self.hue
@@ -329,6 +336,17 @@ class GripperTracker:
             return None, count
         rows, cols = np.nonzero(valid)
         disparity = sub[rows, cols].astype(np.float64) / 16.0
+        # A match must land on the gripper in the right image too. Where the right camera
+        # does not see the gripper (an occluder only it sees, or a sliver left beside one),
+        # the matcher still returns confident disparities of something else, often at the
+        # ends of its search range: such matches are not the gripper and are left out.
+        right_mask = self._mask(right[y : y + h]) > 0
+        u_right = np.rint(cols + x - disparity).astype(np.int64)
+        seen = (u_right >= 0) & (u_right < self.camera.width)
+        seen[seen] = right_mask[rows[seen], u_right[seen]]
+        if np.count_nonzero(seen) < needed:
+            return None, int(np.count_nonzero(seen))
+        rows, cols, disparity = rows[seen], cols[seen], disparity[seen]
         spread = self.params.disparity_spread
         if spread > 0:
             # Mismatches at the region's border (where the two cameras see different
@@ -341,8 +359,11 @@ class GripperTracker:
         )
         return points.mean(axis=0), count
 
-    def _fallback(self, right: Image, region: _Region) -> FloatArray | None:
-        """Triangulate the left region's centre with the right region that pairs with it."""
+    def _pair(self, right: Image, region: _Region) -> _Region | None:
+        """The right image's region that pairs with the left one: on the same rows, within
+        the disparity range, the largest such, and about as large as the left region (two
+        regions correspond only when both cameras see the whole gripper, not one of them a
+        part beside an occluder). None when there is none."""
         _, y, _, h = region.box
         margin = math.ceil(self.params.row_tolerance) + 1
         top = max(0, y - margin)
@@ -362,8 +383,15 @@ class GripperTracker:
                 best = candidate
         if best is None:
             return None
+        if min(best.area, region.area) < self.params.min_area_ratio * max(best.area, region.area):
+            return None
+        return best
+
+    def _fallback(self, region: _Region, partner: _Region) -> FloatArray:
+        """Triangulate the left region's centre with its partner's in the right image."""
+        u_left, v_left = region.centre
         return self.camera.reproject(
-            np.array([u_left]), np.array([v_left]), np.array([u_left - best.centre[0]])
+            np.array([u_left]), np.array([v_left]), np.array([u_left - partner.centre[0]])
         )[0]
 
     # -- one frame -----------------------------------------------------------------------
@@ -380,14 +408,17 @@ class GripperTracker:
         if region is None:
             return None
         self._previous = region.centre
+        partner = self._pair(right, region)
+        if partner is None:
+            # The right camera does not see the same whole gripper (an occluder in front of
+            # either camera): neither matching nor triangulation can be trusted.
+            return None
         valid = 0
         if self.params.stereo_matching:
             point, valid = self._matched(left, right, labels, region)
             if point is not None:
                 return FrameResult(point, "matched", region.area, valid, region.centre)
-        point = self._fallback(right, region)
-        if point is None:
-            return None
+        point = self._fallback(region, partner)
         return FrameResult(point, "fallback", region.area, valid, region.centre)
 
     def observe(self, pairs: Iterable[tuple[Image, Image]]) -> VisionResult:
