@@ -129,9 +129,19 @@ def play_game(
                 )
         world_release(world, lease.token, game)
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
+    # Decided: the game counts. A participant that misses its commit now has left, and takes
+    # up the game from its last saved memory when it comes back.
+    if all(hasattr(agent, "commit_later") for agent in begun) and hasattr(world, "release_later"):
+        # Remote ports: the commits and the release at once, one round trip for all three.
+        started = [agent.commit_later(game) for agent in begun]  # type: ignore[attr-defined]
+        started.append(world.release_later(lease.token))
+        for later in started:
+            try:
+                later.wait()
+            except (GameError, OSError, TimeoutError) as exc:
+                logger.warning("game %s counts, but its end was not acknowledged: %s", game, exc)
+        return record
     try:
-        # Decided: the game counts. A participant that misses its commit now has left, and
-        # takes up the game from its last saved memory when it comes back.
         _together(begun, "commit", game)
     except (GameError, OSError, TimeoutError) as exc:
         logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -9,9 +10,16 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import Lease
-from protocol.rpc import call
+from protocol.rpc import call, submit
 from protocol.wire import array_field, info_from_wire, key_to_wire, lease_to_wire
 from world.types import ActionSpace, ExecutionKey, FloatArray, WorldInfo
+
+
+class _Later:
+    """A started call; ``wait()`` returns its result or raises its error."""
+
+    def __init__(self, wait: Callable[[], Any]) -> None:
+        self.wait = wait
 
 
 class RemoteWorld:
@@ -63,6 +71,16 @@ class RemoteWorld:
     def release(self, token: str) -> None:
         """End a lease."""
         self._call("release", {"token": token})
+
+    def release_later(self, token: str) -> _Later:
+        """Start release; ``wait()`` for its answer."""
+        pending = submit(
+            self._session,
+            self._keys.world(self.world_id, "release"),
+            {"token": token},
+            timeout=self.timeout,
+        )
+        return _Later(pending.result)
 
     def revoke(self) -> None:
         """End whatever lease is active."""
