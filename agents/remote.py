@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -10,16 +9,9 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import GameId, GameStart, Performance
-from protocol.rpc import Pending, call, submit
+from protocol.rpc import Later, Pending, call, submit
 from protocol.wire import array_field, field, game_id_to_wire, start_to_wire
 from world.types import FloatArray
-
-
-class _Later:
-    """A started call; ``wait()`` returns its result or raises its error."""
-
-    def __init__(self, wait: Callable[[], Any]) -> None:
-        self.wait = wait
 
 
 class RemoteAgent:
@@ -77,15 +69,15 @@ class RemoteAgent:
         """Keep the staged game."""
         self._call("commit", {"id": game_id_to_wire(game)})
 
-    def conclude_later(self, game: GameId, *, success: bool) -> _Later:
+    def conclude_later(self, game: GameId, *, success: bool) -> Later:
         """Start conclude; ``wait()`` gives the staged size."""
         pending = self._submit("conclude", {"id": game_id_to_wire(game), "success": success})
-        return _Later(lambda: int(field(pending.result(), "size", "int")))
+        return Later(lambda: int(field(pending.result(), "size", "int")))
 
-    def commit_later(self, game: GameId) -> _Later:
+    def commit_later(self, game: GameId) -> Later:
         """Start commit."""
         pending = self._submit("commit", {"id": game_id_to_wire(game)})
-        return _Later(pending.result)
+        return Later(pending.result)
 
     def abort(self, game: GameId) -> None:
         """Drop the staged game."""

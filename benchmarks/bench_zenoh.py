@@ -36,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from arbiter.up import free_loopback_port as free_port  # noqa: E402
 from protocol.connection import Connection  # noqa: E402
 from protocol.lifecycle import stop_on_signals  # noqa: E402
 from protocol.rpc import Service, call  # noqa: E402
@@ -45,12 +46,6 @@ RAW_KEY = f"{PREFIX}/echo/raw"
 SERVICE_BASE = f"{PREFIX}/echo/svc"
 READY_KEY = f"{PREFIX}/alive/echo"
 TARGET_ROUND_TRIPS = 12
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def wait_listening(port: int, process: subprocess.Popen[bytes], timeout: float = 30) -> None:

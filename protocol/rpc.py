@@ -100,6 +100,13 @@ class Pending:
         )
 
 
+class Later:
+    """A started call; ``wait()`` returns its result or raises its error."""
+
+    def __init__(self, wait: Callable[[], Any]) -> None:
+        self.wait = wait
+
+
 def submit(session: zenoh.Session, key: str, body: dict[str, Any], *, timeout: float) -> Pending:
     """Send ``body`` to the queryable ``key`` without waiting: several can be under way at once."""
     return Pending(session, key, body, timeout=timeout)

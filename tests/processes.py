@@ -11,14 +11,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from arbiter.up import free_loopback_port as free_port
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def journal_games(out: Path) -> int:

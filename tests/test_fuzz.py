@@ -5,7 +5,6 @@ reply (never a hang or a crash), and the participants' state is unchanged afterw
 from __future__ import annotations
 
 import math
-import socket
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -19,6 +18,7 @@ from agents.params import GameParams
 from agents.remote import RemoteAgent
 from agents.serve import AgentService
 from arbiter.game import new_lease, play_game
+from arbiter.up import free_loopback_port as _free_port
 from protocol.codec import SCHEMA_VERSION, decode_reply, encode
 from protocol.connection import Connection
 from protocol.errors import GameError
@@ -83,12 +83,6 @@ class Rig:
             self.world.executions,
             self.world.leases._active() is not None,
         )
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 @pytest.fixture(scope="module")

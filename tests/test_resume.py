@@ -3,7 +3,6 @@ twice; the resumed run equals an uninterrupted one."""
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,16 +14,11 @@ from arbiter.config import resolve
 from arbiter.journal import Journal, read_journal
 from arbiter.output import game_line, window_line
 from arbiter.simulate import simulate_run
+from arbiter.up import free_loopback_port as _free_port
 from protocol.connection import Connection
 from world.seeding import run_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def _start(*argv: str) -> subprocess.Popen:

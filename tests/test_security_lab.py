@@ -43,6 +43,7 @@ import pytest
 import zenoh
 
 from arbiter.game import new_lease
+from arbiter.up import free_loopback_port as free_port
 from protocol.connection import Connection
 from protocol.errors import LeaseRefused, PeerGone
 from protocol.keys import Keys
@@ -69,12 +70,6 @@ def deploy_module(name: str) -> ModuleType:
     sys.modules[name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def read_config(path: Path) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from arbiter.output import game_line, window_line
 from arbiter.population import agent_ids, make_backend
 from arbiter.run import RunResult
 from arbiter.simulate import simulate_run
+from arbiter.up import free_loopback_port as free_port
 from protocol.codec import decode
 from protocol.connection import Connection
 from protocol.keys import Keys
@@ -43,13 +44,6 @@ from world.world import World
 ROOT = Path(__file__).resolve().parents[1]
 #: the environment variable that marks every process a test starts, to find leftovers in /proc
 TAG_VARIABLE = "IMITATION_TEST_TAG"
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now (bind port 0)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def wait_until(condition: Callable[[], Any], *, timeout: float, what: str) -> Any:

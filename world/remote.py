@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -10,16 +9,9 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import Lease
-from protocol.rpc import call, submit
+from protocol.rpc import Later, call, submit
 from protocol.wire import array_field, info_from_wire, key_to_wire, lease_to_wire
 from world.types import ActionSpace, ExecutionKey, FloatArray, WorldInfo
-
-
-class _Later:
-    """A started call; ``wait()`` returns its result or raises its error."""
-
-    def __init__(self, wait: Callable[[], Any]) -> None:
-        self.wait = wait
 
 
 class RemoteWorld:
@@ -72,7 +64,7 @@ class RemoteWorld:
         """End a lease."""
         self._call("release", {"token": token})
 
-    def release_later(self, token: str) -> _Later:
+    def release_later(self, token: str) -> Later:
         """Start release; ``wait()`` for its answer."""
         pending = submit(
             self._session,
@@ -80,7 +72,7 @@ class RemoteWorld:
             {"token": token},
             timeout=self.timeout,
         )
-        return _Later(pending.result)
+        return Later(pending.result)
 
     def revoke(self) -> None:
         """End whatever lease is active."""
