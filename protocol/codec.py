@@ -8,6 +8,7 @@ A payload is ``{"v": SCHEMA_VERSION, "body": {...}}``; an error reply is
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -62,9 +63,21 @@ def _ext_hook(code: int, data: bytes) -> Any:
     return np.frombuffer(raw, dtype=_DTYPES[dtype]).reshape(shape)
 
 
+# A packer per thread: packb builds a new Packer on every call, which costs several times the
+# packing of a whole observation; a Packer is not safe to share between threads.
+_packers = threading.local()
+
+
 def encode(body: Mapping[str, Any]) -> bytes:
     """A request or reply payload."""
-    return msgpack.packb({"v": SCHEMA_VERSION, "body": body}, default=_default, use_bin_type=True)
+    packer = getattr(_packers, "packer", None)
+    if packer is None:
+        packer = _packers.packer = msgpack.Packer(default=_default, use_bin_type=True)
+    try:
+        return packer.pack({"v": SCHEMA_VERSION, "body": body})
+    except BaseException:
+        packer.reset()  # a failed pack leaves partial output in the packer's buffer
+        raise
 
 
 def encode_error(error: GameError) -> bytes:

@@ -1,14 +1,14 @@
 """Request and reply over Zenoh queries: a participant's service and the caller's side.
 
 A service answers the queries on ``{base}/{operation}`` one at a time on its own thread:
-Zenoh's callback threads only enqueue (a slow callback would stall the session), and one
-participant's operations never interleave.
+Zenoh queues them in a channel of its own (a Python callback on Zenoh's threads would cost a
+thread hand-off per query, and a slow one would stall the session), and one participant's
+operations never interleave.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -22,7 +22,12 @@ logger = logging.getLogger(__name__)
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 
-_STOP = object()
+#: queries a service holds before Zenoh waits for it to catch up; far more than a game has
+#: outstanding, so only a flood ever meets it
+QUEUE_CAPACITY = 1 << 14
+#: replies are taken as they come: a query has one answerer, so there is nothing to consolidate
+#: (Zenoh's default would hold the reply until the answerer's final message)
+_NO_CONSOLIDATION = zenoh.ConsolidationMode.NONE
 
 
 class Service:
@@ -34,15 +39,20 @@ class Service:
         self.base = base
         self.name = name
         self._handlers = handlers
-        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._queryable = session.declare_queryable(
+            f"{base}/*", zenoh.handlers.FifoChannel(QUEUE_CAPACITY)
+        )
+        # The channel's receiving end, apart from the queryable: undeclaring the queryable
+        # closes it, which is how the worker learns to stop.
+        self._queries = self._queryable.handler
         self._worker = threading.Thread(target=self._serve, name=f"service-{name}", daemon=True)
         self._worker.start()
-        self._queryable = session.declare_queryable(f"{base}/*", self._queue.put)
 
     def _serve(self) -> None:
         while True:
-            query = self._queue.get()
-            if query is _STOP:
+            try:
+                query = self._queries.recv()
+            except zenoh.ZError:  # closed: the service or its session is closing
                 return
             with query:
                 self._answer(query)
@@ -70,9 +80,8 @@ class Service:
         query.reply(query.key_expr, encode(reply))
 
     def close(self) -> None:
-        """Stop answering; queries already queued are dropped unanswered."""
+        """Stop taking queries; those already queued are still answered."""
         self._queryable.undeclare()
-        self._queue.put(_STOP)
         self._worker.join(timeout=5)
 
 
@@ -84,7 +93,9 @@ class Pending:
     ) -> None:
         self.key = key
         self.timeout = timeout
-        self._replies = session.get(key, payload=encode(body), timeout=timeout)
+        self._replies = session.get(
+            key, payload=encode(body), timeout=timeout, consolidation=_NO_CONSOLIDATION
+        )
 
     def result(self) -> dict[str, Any]:
         """The reply's body; the remote GameError, or PeerGone when nobody answered in time."""
