@@ -23,7 +23,7 @@ import zenoh
 from agents.remote import RemoteAgent
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, play_game
+from arbiter.game import GameRecord, GameVoided, Handover, new_lease, play_game
 from arbiter.journal import Journal, RunLog
 from arbiter.measures import WindowRecorder, WindowRow
 from arbiter.membership import Membership
@@ -57,6 +57,28 @@ class _Schedule:
     changed: threading.Condition = field(default_factory=threading.Condition)
     consecutive_voids: int = 0
     failure: str | None = None
+
+
+@dataclass
+class _Drawn:
+    """A game number with its drawn pair, before it is played."""
+
+    number: int
+    initiator: str
+    imitator: str
+    #: how many agents the pair was drawn from (the journal keeps it for resuming the draws)
+    population: int
+    #: both agents are marked busy for this game
+    reserved: bool = False
+    #: its lease, when the game before on this world handed it over
+    handover: Handover | None = None
+
+    @property
+    def pair(self) -> tuple[str, str]:
+        return (self.initiator, self.imitator)
+
+    def fields(self) -> tuple[int, str, str, int]:
+        return self.number, self.initiator, self.imitator, self.population
 
 
 class DistributedArbiter:
@@ -337,10 +359,18 @@ class DistributedArbiter:
                     self.event("agent-left", agent=name)
 
     def _next_game(
-        self, world_id: str, pairing: Pairing, schedule: _Schedule
-    ) -> tuple[int, str, str, int] | None:
-        """The next game for this world: number, initiator, imitator and the population size
-        the pair was drawn from; None when no game is left."""
+        self,
+        world_id: str,
+        pairing: Pairing,
+        schedule: _Schedule,
+        *,
+        wait: bool = True,
+        holding: tuple[str, ...] = (),
+    ) -> _Drawn | None:
+        """The next game for this world, its pair drawn and (if it can be) reserved; None
+        when no game is left. With ``wait=False``, None at once when no game can be drawn
+        now, and a pair busy elsewhere is left unreserved; ``holding`` are the agents of
+        this world's game just decided, which the next game may have too."""
         with schedule.changed:
             # Take a number only when this world and two agents are there and the number is
             # inside the open window: a thread of a world that is gone must not hold one.
@@ -353,18 +383,31 @@ class DistributedArbiter:
                 ready = world_id in self.membership.live("world") and len(live_agents) >= 2
                 if ready and (schedule.retry or schedule.next_number <= schedule.limit):
                     break
+                if not wait:
+                    return None
                 schedule.changed.wait(timeout=0.2)
             number = heapq.heappop(schedule.retry) if schedule.retry else schedule.next_number
             if number == schedule.next_number:
                 schedule.next_number += 1
             i, m = pairing.draw(len(live_agents))
-            initiator, imitator = live_agents[i], live_agents[m]
-            while initiator in schedule.busy or imitator in schedule.busy:
+            drawn = _Drawn(number, live_agents[i], live_agents[m], len(live_agents))
+            if wait:
+                return drawn if self._reserve(drawn, schedule) else None
+            if not (set(drawn.pair) - set(holding)) & schedule.busy:
+                schedule.busy.update(drawn.pair)
+                drawn.reserved = True
+            return drawn
+
+    def _reserve(self, drawn: _Drawn, schedule: _Schedule) -> bool:
+        """Wait until both agents of ``drawn`` are free and mark them busy; False on stop."""
+        with schedule.changed:
+            while schedule.busy & set(drawn.pair):
                 if self.stop.is_set():
-                    return None
+                    return False
                 schedule.changed.wait(timeout=0.2)
-            schedule.busy.update((initiator, imitator))
-            return number, initiator, imitator, len(live_agents)
+            schedule.busy.update(drawn.pair)
+            drawn.reserved = True
+            return True
 
     def _world_loop(
         self,
@@ -376,12 +419,40 @@ class DistributedArbiter:
         finished: queue.SimpleQueue[GameRecord],
     ) -> None:
         world = self.worlds[world_id]
+        ahead: _Drawn | None = None
         while True:
-            chosen = self._next_game(world_id, pairing, schedule)
+            if ahead is None:
+                chosen = self._next_game(world_id, pairing, schedule)
+            elif self.stop.is_set() or not (ahead.reserved or self._reserve(ahead, schedule)):
+                chosen = None
+            else:
+                chosen = ahead
+            ahead = None
             if chosen is None:
                 return
-            number, initiator, imitator, population = chosen
+            number, initiator, imitator, population = chosen.fields()
             game = GameId(run, number)
+            handed = chosen.handover
+            lease = handed.lease if handed is not None and handed.granted else None
+
+            def prepare(holding: tuple[str, ...] = chosen.pair) -> Handover | None:
+                # The game just decided: draw the next one now, and hand its lease over with
+                # this one's release if its agents are free (or are this game's).
+                nonlocal ahead
+                drawn = self._next_game(world_id, pairing, schedule, wait=False, holding=holding)
+                ahead = drawn
+                if drawn is None or not drawn.reserved:
+                    return None
+                drawn.handover = Handover(
+                    new_lease(
+                        world_id=world_id,
+                        game=GameId(run, drawn.number),
+                        agents=drawn.pair,
+                        duration=4 * self.timeout,
+                    )
+                )
+                return drawn.handover
+
             with self._games_lock:
                 self._in_flight.add(game)
             try:
@@ -395,7 +466,9 @@ class DistributedArbiter:
                     variant=self.config.variant,
                     space=self.config.action_space,
                     lease_duration=4 * self.timeout,
+                    lease=lease,
                     on_decided=self._journal_game(population),
+                    next_game=prepare,
                 )
             except GameVoided as void:
                 with self._games_lock:
@@ -439,6 +512,8 @@ class DistributedArbiter:
             with schedule.changed:
                 schedule.consecutive_voids = 0
                 schedule.busy.difference_update((initiator, imitator))
+                if ahead is not None and ahead.reserved:
+                    schedule.busy.update(ahead.pair)  # the next game has some of them too
                 schedule.changed.notify_all()
             finished.put(record)
 

@@ -33,6 +33,15 @@ class GameRecord:
     imitator_size: int | None
 
 
+@dataclass(slots=True)
+class Handover:
+    """The next game's lease on the same world, granted in the same step as this game's
+    release; ``granted`` tells whether the world took it."""
+
+    lease: Lease
+    granted: bool = False
+
+
 class GameVoided(Exception):
     """A game that could not be completed; neither participant kept anything of it."""
 
@@ -79,27 +88,39 @@ def play_game(
     variant: Variant,
     space: ActionSpace,
     lease_duration: float = 30.0,
+    lease: Lease | None = None,
     on_decided: Callable[[GameRecord], None] | None = None,
+    next_game: Callable[[], Handover | None] | None = None,
 ) -> GameRecord:
     """Play one game (paper, figs 4 and 10); GameVoided if any participant fails.
 
     Every participant's steps are staged and committed only once both have concluded, so a
     voided game changes no memory. ``on_decided`` is called with the record after both have
     concluded and before they commit (the arbiter's journal writes it there).
+
+    ``lease`` is this game's lease if the game before handed it over (already granted);
+    otherwise a new one is granted first. ``next_game``, called once the game is decided,
+    may give the next game's lease on this world: it is granted in the same step as this
+    game's release, which saves the next game its grant's round trip.
     """
-    lease = new_lease(
-        world_id=world_id,
-        game=game,
-        agents=(initiator.agent_id, imitator.agent_id),
-        duration=lease_duration,
-    )
+    if lease is None:
+        lease = new_lease(
+            world_id=world_id,
+            game=game,
+            agents=(initiator.agent_id, imitator.agent_id),
+            duration=lease_duration,
+        )
+        granting = True
+    else:
+        granting = False
 
     def start(role: Role, partner: AgentPort) -> GameStart:
         return GameStart(game, run_seed, role, partner.agent_id, variant, space, lease)
 
     begun: list[AgentPort] = []
     try:
-        world.grant(lease)
+        if granting:
+            world.grant(lease)
         begun.append(initiator)
         shown = initiator.initiate(start(Role.INITIATOR, imitator))
         success = False
@@ -131,27 +152,44 @@ def play_game(
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
     # Decided: the game counts. A participant that misses its commit now has left, and takes
     # up the game from its last saved memory when it comes back.
+    handover = next_game() if next_game is not None else None
+    then_grant = handover.lease if handover is not None else None
     if all(hasattr(agent, "commit_later") for agent in begun) and hasattr(world, "release_later"):
-        # Remote ports: the commits and the release at once, one round trip for all three.
+        # Remote ports: the commits and the release (with the next grant) at once, one round
+        # trip for all.
         started = [agent.commit_later(game) for agent in begun]  # type: ignore[attr-defined]
-        started.append(world.release_later(lease.token))
+        release = world.release_later(lease.token, then_grant=then_grant)
         for later in started:
             try:
                 later.wait()
             except (GameError, OSError, TimeoutError) as exc:
-                logger.warning("game %s counts, but its end was not acknowledged: %s", game, exc)
+                logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)
+        try:
+            release.wait()
+        except (GameError, OSError, TimeoutError) as exc:
+            logger.warning("could not release the lease of game %s: %s", game, exc)
+        else:
+            if handover is not None:
+                handover.granted = True
         return record
     try:
         _together(begun, "commit", game)
     except (GameError, OSError, TimeoutError) as exc:
         logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)
-    world_release(world, lease.token, game)
+    granted = world_release(world, lease.token, game, then_grant=then_grant)
+    if handover is not None:
+        handover.granted = granted
     return record
 
 
-def world_release(world: WorldPort, token: str, game: GameId) -> None:
-    """End a lease; a world that cannot be reached lets it expire."""
+def world_release(
+    world: WorldPort, token: str, game: GameId, *, then_grant: Lease | None = None
+) -> bool:
+    """End a lease (and grant ``then_grant`` in the same step); False, with a warning, if the
+    world did not answer or refused (an unreleased lease expires)."""
     try:
-        world.release(token)
+        world.release(token, then_grant=then_grant)
     except (GameError, OSError, TimeoutError) as exc:
         logger.warning("could not release the lease of game %s: %s", game, exc)
+        return False
+    return True

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, play_game
+from arbiter.game import GameRecord, GameVoided, Handover, new_lease, play_game
 from arbiter.measures import WindowRecorder, WindowRow
 from protocol.messages import GameId
 from protocol.ports import AgentPort, WorldPort
@@ -19,6 +19,8 @@ logger = logging.getLogger(__name__)
 
 #: voided games in a row that stop a run: something refuses every try
 MAX_VOIDS_IN_A_ROW = 50
+#: how long a game's lease lasts on an in-process world (nothing there is ever lost)
+GAME_LEASE_SECONDS = 30.0
 
 
 @dataclass
@@ -73,8 +75,34 @@ def play_run(
     pairing = Pairing(run_seed)
     number = 1
     voids_in_a_row = 0
+    # The next game's pair and lease, drawn and handed over when a game is decided: the
+    # same draws in the same order as drawing each game at its start.
+    ahead: tuple[int, int, Handover] | None = None
     while number <= config.games:
-        i, m = pairing.draw(len(ordered))
+        if ahead is not None:
+            i, m, handover = ahead
+            lease = handover.lease if handover.granted else None
+        else:
+            i, m = pairing.draw(len(ordered))
+            lease = None
+        ahead = None
+
+        def draw_next(following: int = number + 1) -> Handover | None:
+            nonlocal ahead
+            if following > config.games:
+                return None
+            i, m = pairing.draw(len(ordered))
+            handover = Handover(
+                new_lease(
+                    world_id=world_id,
+                    game=GameId(run, following),
+                    agents=(ordered[i].agent_id, ordered[m].agent_id),
+                    duration=GAME_LEASE_SECONDS,
+                )
+            )
+            ahead = (i, m, handover)
+            return handover
+
         try:
             record = play_game(
                 game=GameId(run, number),
@@ -85,6 +113,9 @@ def play_run(
                 world_id=world_id,
                 variant=config.variant,
                 space=config.action_space,
+                lease_duration=GAME_LEASE_SECONDS,
+                lease=lease,
+                next_game=draw_next,
             )
         except GameVoided as void:
             # In one process nobody leaves; a world that cannot see the gripper (pybullet,

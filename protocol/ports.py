@@ -41,8 +41,10 @@ class WorldPort(Protocol):
         """Accept a lease (the arbiter's call)."""
         ...
 
-    def release(self, token: str) -> None:
-        """End a lease early (the arbiter's call); unknown tokens are ignored."""
+    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
+        """End a lease early (the arbiter's call); unknown tokens are ignored. ``then_grant``
+        is granted in the same step: the next game's lease, handed over with no round trip
+        of its own."""
         ...
 
 

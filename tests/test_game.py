@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from agents.params import GameParams
-from arbiter.game import GameVoided, new_lease, play_game
+from arbiter.game import GameVoided, Handover, new_lease, play_game
 from protocol.errors import BadRequest, Busy, LeaseRefused, UnknownGame
 from protocol.messages import GameId, GameStart, Role
 from tests.helpers import agents_on, quiet_world
+from world.types import ExecutionKey
 
 
 def _play(world, initiator, imitator, number, variant="imitator-learns"):
@@ -144,6 +145,72 @@ def test_the_world_moves_only_under_a_valid_lease() -> None:
         world.execute(
             np.zeros((2, 3)), space="cartesian", key=_key(), lease=lease.token, performer="a"
         )
+
+
+def test_a_release_hands_the_next_lease_over_in_one_step() -> None:
+    world = quiet_world()
+    first = new_lease(world_id="world-0", game=GameId(0, 1), agents=("a", "b"), duration=30)
+    second = new_lease(world_id="world-0", game=GameId(0, 2), agents=("b", "c"), duration=30)
+    stranger = new_lease(world_id="world-0", game=GameId(0, 3), agents=("d", "e"), duration=30)
+    action = np.array([[0.18, 0.0, 0.2], [0.2, 0.02, 0.2]])
+
+    def moves(lease, performer, game) -> bool:
+        key = ExecutionKey(7, game, 0, 0)
+        try:
+            world.execute(
+                action, space="cartesian", key=key, lease=lease.token, performer=performer
+            )
+        except LeaseRefused:
+            return False
+        return True
+
+    world.grant(first)
+    # refused handovers change nothing: a bad next lease, or a release of a lease that is not
+    # the active one while the active one is still on
+    bad = new_lease(world_id="world-9", game=GameId(0, 2), agents=("b", "c"), duration=30)
+    with pytest.raises(BadRequest):
+        world.release(first.token, then_grant=bad)
+    with pytest.raises(Busy):
+        world.release(stranger.token, then_grant=second)
+    assert moves(first, "a", 1) and not moves(second, "b", 2)
+    world.release(first.token, then_grant=second)
+    assert not moves(first, "a", 1) and moves(second, "c", 2)
+
+
+def test_played_games_hand_their_leases_over_and_give_what_granting_each_gives() -> None:
+    def run(handing_over: bool) -> list[tuple[bool, int, int | None]]:
+        world = quiet_world()
+        a, b = agents_on(world, ["a", "b"])
+        records: list[tuple[bool, int, int | None]] = []
+        handed: list[Handover] = []
+        for number in range(1, 9):
+
+            def next_game(following: int = number + 1) -> Handover:
+                lease = new_lease(
+                    world_id="world-0", game=GameId(0, following), agents=("a", "b"), duration=30
+                )
+                handed.append(Handover(lease))
+                return handed[-1]
+
+            record = play_game(
+                game=GameId(0, number),
+                run_seed=7,
+                initiator=a,
+                imitator=b,
+                world=world,
+                world_id="world-0",
+                variant="imitator-learns",
+                space="cartesian",
+                lease=handed[-1].lease if handed else None,
+                next_game=next_game if handing_over else None,
+            )
+            assert all(h.granted for h in handed)
+            records.append((record.success, record.initiator_size, record.imitator_size))
+        if handing_over:
+            assert len(handed) == 8  # every game after the first played on a handed-over lease
+        return records
+
+    assert run(True) == run(False)
 
 
 def _key():

@@ -281,6 +281,12 @@ def _grant(rig: Rig, **changes: Any) -> bytes:
     return encode({"lease": body})
 
 
+def _handover(rig: Rig, **changes: Any) -> bytes:
+    body = lease_to_wire(rig.lease())
+    body.update(changes)
+    return encode({"token": "x" * 32, "then_grant": body})
+
+
 CASES: dict[str, Case] = {
     # initiate: the game start and its lease
     "initiate-no-payload": Case(
@@ -633,6 +639,30 @@ CASES: dict[str, Case] = {
     "release-missing-token": Case(
         "world", "release", lambda r: encode({}), "bad-request", ("'token' is missing",)
     ),
+    "release-then-grant-not-map": Case(
+        "world",
+        "release",
+        lambda r: encode({"token": "x" * 32, "then_grant": "lease"}),
+        "bad-request",
+        ("'then_grant' must be map",),
+    ),
+    "release-then-grant-other-world": Case(
+        "world",
+        "release",
+        lambda r: _handover(r, world="world-5"),
+        "bad-request",
+        ("world-5",),
+    ),
+    "release-then-grant-short-token": Case(
+        "world", "release", lambda r: _handover(r, token="abc"), "bad-request", ("too short",)
+    ),
+    "release-then-grant-nan-duration": Case(
+        "world",
+        "release",
+        lambda r: _handover(r, duration=float("nan")),
+        "bad-request",
+        ("finite",),
+    ),
 }
 
 
@@ -663,8 +693,11 @@ def test_execute_under_a_lease_that_does_not_cover_the_request_is_refused(rig: R
         expect_error(rig, key, _execute(rig, lease, key=other_game), "lease", ("game 1001",))
         far = np.array([[5.0, 5.0, 5.0], [6.0, 6.0, 6.0]])  # metres away from a 0.5 m arm
         expect_error(rig, key, _execute(rig, lease, action=far), "unreachable", ("outside",))
-        # a second lease while this one is active
+        # a second lease while this one is active, granted or handed over from another lease
         expect_error(rig, rig.key("world", "grant"), _grant(rig), "leased", ("leased for game",))
+        expect_error(
+            rig, rig.key("world", "release"), _handover(rig), "leased", ("leased for game",)
+        )
         # and the lease itself still works: the world was not left in a bad state
         reply = call(rig.session, key, {**_decoded(_execute(rig, lease))}, timeout=5)
         assert reply["observation"].shape[1] == 3

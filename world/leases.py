@@ -35,7 +35,14 @@ class LeaseBook:
         return self._current
 
     def grant(self, lease: Lease) -> None:
-        """Accept ``lease``; Busy if another lease is still active."""
+        """Accept ``lease``; WorldLeased if another lease is still active."""
+        self._check(lease)
+        active = self._active()
+        if active is not None and active.lease.token != lease.token:
+            raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
+        self._current = _Granted(lease, self._clock() + lease.duration)
+
+    def _check(self, lease: Lease) -> None:
         if lease.world_id != self.world_id:
             raise BadRequest(f"lease names world {lease.world_id!r}, this is {self.world_id!r}")
         if not (
@@ -46,15 +53,20 @@ class LeaseBook:
             raise BadRequest(f"lease duration must be a positive number, got {lease.duration!r}")
         if len(lease.token) < 16:
             raise BadRequest("lease token is too short to be unguessable (16 characters at least)")
-        active = self._active()
-        if active is not None and active.lease.token != lease.token:
-            raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
-        self._current = _Granted(lease, self._clock() + lease.duration)
 
-    def release(self, token: str) -> None:
-        """End the lease ``token`` if it is the current one."""
+    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
+        """End the lease ``token`` if it is the current one; then grant ``then_grant``, if
+        given, in the same step (the next game's lease, handed over without a round trip of
+        its own). A ``then_grant`` that is refused leaves the book as it was."""
+        if then_grant is not None:
+            self._check(then_grant)
+            active = self._active()
+            if active is not None and active.lease.token not in (token, then_grant.token):
+                raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
         if self._current is not None and self._current.lease.token == token:
             self._current = None
+        if then_grant is not None:
+            self._current = _Granted(then_grant, self._clock() + then_grant.duration)
 
     def revoke(self) -> None:
         """End whatever lease is active (an arbiter taking over after a crash)."""

@@ -60,16 +60,23 @@ class RemoteWorld:
         """Hand the world a lease."""
         self._call("grant", {"lease": lease_to_wire(lease)})
 
-    def release(self, token: str) -> None:
-        """End a lease."""
-        self._call("release", {"token": token})
+    @staticmethod
+    def _release_body(token: str, then_grant: Lease | None) -> dict[str, Any]:
+        body: dict[str, Any] = {"token": token}
+        if then_grant is not None:
+            body["then_grant"] = lease_to_wire(then_grant)
+        return body
 
-    def release_later(self, token: str) -> Later:
+    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
+        """End a lease; grant ``then_grant`` in the same step, if given."""
+        self._call("release", self._release_body(token, then_grant))
+
+    def release_later(self, token: str, *, then_grant: Lease | None = None) -> Later:
         """Start release; ``wait()`` for its answer."""
         pending = submit(
             self._session,
             self._keys.world(self.world_id, "release"),
-            {"token": token},
+            self._release_body(token, then_grant),
             timeout=self.timeout,
         )
         return Later(pending.result)

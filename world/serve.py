@@ -40,7 +40,10 @@ class WorldService:
         return {}
 
     def _release(self, body: dict[str, Any]) -> dict[str, Any]:
-        self.world.release(field(body, "token", "str"))
+        token = field(body, "token", "str")
+        then = body.get("then_grant")
+        then_grant = None if then is None else lease_from_wire(field(body, "then_grant", "map"))
+        self.world.release(token, then_grant=then_grant)
         return {}
 
     def _revoke(self, _body: dict[str, Any]) -> dict[str, Any]:

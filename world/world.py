@@ -60,9 +60,9 @@ class World:
         """Accept a lease from the arbiter."""
         self.leases.grant(lease)
 
-    def release(self, token: str) -> None:
-        """End a lease early."""
-        self.leases.release(token)
+    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
+        """End a lease early; grant ``then_grant`` in the same step, if given."""
+        self.leases.release(token, then_grant=then_grant)
 
     def revoke(self) -> None:
         """End any active lease (the arbiter's call when it takes over a run)."""
