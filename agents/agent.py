@@ -244,6 +244,15 @@ class Agent:
         if self._on_commit is not None:
             self._on_commit(self)
 
+    def commit_decided(self, game_id: GameId) -> bool:
+        """Keep ``game_id`` if it is the concluded game under way; otherwise change nothing
+        and return False (the agent lost it in a restart, or it was settled already)."""
+        game = self._game
+        if game is None or game.start.game != game_id or not game.concluded:
+            return False
+        self.commit(game_id)
+        return True
+
     def abort(self, game_id: GameId) -> None:
         """Drop whatever the game staged; the memory stays as before it."""
         if self._game is not None and self._game.start.game == game_id:

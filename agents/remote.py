@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -9,7 +10,7 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import GameId, GameStart, Performance
-from protocol.rpc import Later, Pending, call, submit
+from protocol.rpc import Later, Pending, submit
 from protocol.wire import array_field, field, game_id_to_wire, start_to_wire
 from world.types import FloatArray
 
@@ -24,6 +25,10 @@ class RemoteAgent:
         self._keys = keys
         self._id = agent_id
         self.timeout = timeout
+        # A decided game's commit waiting to go with the next request; the lock makes
+        # exactly one request carry it, sent before any later one.
+        self._lock = threading.Lock()
+        self._commit_due: GameId | None = None
 
     @property
     def agent_id(self) -> str:
@@ -31,14 +36,16 @@ class RemoteAgent:
         return self._id
 
     def _call(self, operation: str, body: dict[str, Any]) -> dict[str, Any]:
-        return call(
-            self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
-        )
+        return self._submit(operation, body).result()
 
     def _submit(self, operation: str, body: dict[str, Any]) -> Pending:
-        return submit(
-            self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
-        )
+        with self._lock:
+            due, self._commit_due = self._commit_due, None
+            if due is not None:
+                body = {**body, "commit": game_id_to_wire(due)}
+            return submit(
+                self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
+            )
 
     @staticmethod
     def _performance(reply: dict[str, Any]) -> Performance:
@@ -78,6 +85,20 @@ class RemoteAgent:
         """Start commit."""
         pending = self._submit("commit", {"id": game_id_to_wire(game)})
         return Later(pending.result)
+
+    def defer_commit(self, game: GameId) -> None:
+        """Commit ``game`` with the next request to this agent (the next game's first step,
+        when the agent plays it) instead of a query of its own."""
+        self.flush()  # one due already cannot happen in a game run; never lose one all the same
+        with self._lock:
+            self._commit_due = game
+
+    def flush(self) -> None:
+        """Send a deferred commit now, if one is due."""
+        with self._lock:
+            due, self._commit_due = self._commit_due, None
+        if due is not None:
+            self.commit(due)
 
     def abort(self, game: GameId) -> None:
         """Drop the staged game."""

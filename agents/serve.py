@@ -21,7 +21,7 @@ from agents.params import GameParams
 from agents.persistence import load_memory, save_memory
 from protocol.errors import BadRequest
 from protocol.keys import Keys, check_name
-from protocol.rpc import Service
+from protocol.rpc import Handler, Service
 from protocol.wire import (
     array_field,
     field,
@@ -89,9 +89,34 @@ class AgentService:
             "status": self._status,
         }
         self._service = Service(
-            session, keys.agent(agent_id).rsplit("/", 1)[0], handlers, name=agent_id
+            session,
+            keys.agent(agent_id).rsplit("/", 1)[0],
+            {name: self._committing(handler) for name, handler in handlers.items()},
+            name=agent_id,
         )
         self._token = session.liveliness().declare_token(keys.alive("agent", agent_id))
+
+    def _committing(self, handler: Handler) -> Handler:
+        """``handler``, after keeping the decided game a request may carry in ``commit``.
+
+        The arbiter sends a decided game's commit with its next request to the agent (the next
+        game's, mostly) rather than on its own, which saves a query a game. The commit is its
+        own instruction: it is applied even when the request that carries it is refused.
+        """
+
+        def handle(body: dict[str, Any]) -> dict[str, Any]:
+            if "commit" in body:
+                game = game_id_from_wire(field(body, "commit", "map"))
+                if not self.agent.commit_decided(game):
+                    logger.warning(
+                        "%s was told to keep game %s, which it does not hold concluded "
+                        "(lost in a restart, or settled already)",
+                        self.agent.agent_id,
+                        game,
+                    )
+            return handler(body)
+
+        return handle
 
     def _initiate(self, body: dict[str, Any]) -> dict[str, Any]:
         start = start_from_wire(field(body, "start", "map"))

@@ -529,5 +529,11 @@ class DistributedArbiter:
         return decided
 
     def close(self) -> None:
-        """Stop following the membership."""
+        """Send the commits still deferred (best effort: an agent that does not answer
+        settles its game when the run is resumed), and stop following the membership."""
+        for agent_id, agent in self.agents.items():
+            try:
+                agent.flush()
+            except GameError as exc:
+                logger.warning("%s did not take the commit of its last game: %s", agent_id, exc)
         self.membership.close()

@@ -156,8 +156,15 @@ def play_game(
     then_grant = handover.lease if handover is not None else None
     if all(hasattr(agent, "commit_later") for agent in begun) and hasattr(world, "release_later"):
         # Remote ports: the commits and the release (with the next grant) at once, one round
-        # trip for all.
-        started = [agent.commit_later(game) for agent in begun]  # type: ignore[attr-defined]
+        # trip for all; an agent that plays the next game too gets its commit with that
+        # game's first request to it, which saves the query.
+        continuing = set(then_grant.agents) if then_grant is not None else set()
+        started = []
+        for agent in begun:
+            if agent.agent_id in continuing and hasattr(agent, "defer_commit"):
+                agent.defer_commit(game)
+            else:
+                started.append(agent.commit_later(game))  # type: ignore[attr-defined]
         release = world.release_later(lease.token, then_grant=then_grant)
         for later in started:
             try:

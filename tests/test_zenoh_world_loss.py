@@ -30,7 +30,7 @@ VANISH_AT = 80
 
 def _snapshots(pop: Any) -> dict[str, Any]:
     return {
-        agent_id: (memory_snapshot(service.agent), service.agent.busy)
+        agent_id: (memory_snapshot(service.agent, decided_before=VANISH_AT), service.agent.busy)
         for agent_id, service in pop.agent_services.items()
     }
 

@@ -99,14 +99,27 @@ def window_rows(result: RunResult) -> list[str]:
     return [window_line(row) for row in result.windows]
 
 
-def memory_snapshot(agent: Agent) -> tuple[Any, ...]:
-    """Everything of an agent's committed memory, comparable with ``==``."""
+def memory_snapshot(agent: Agent, *, decided_before: int | None = None) -> tuple[Any, ...]:
+    """Everything of an agent's committed memory, comparable with ``==``.
+
+    With ``decided_before``, a concluded game staged with a lower number counts as kept: it
+    is decided, and its commit travels with the agent's next request.
+    """
+    memory = agent.memory
+    game = agent._game
+    if (
+        decided_before is not None
+        and game is not None
+        and game.concluded
+        and game.start.game.game < decided_before
+    ):
+        memory = game.memory
     return (
         agent.run,
-        agent.memory.next_id,
+        memory.next_id,
         tuple(
             (c.id, c.action.tobytes(), c.observation.tobytes(), c.usage, c.success)
-            for c in agent.memory
+            for c in memory
         ),
     )
 
