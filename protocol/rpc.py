@@ -39,8 +39,11 @@ class Service:
         self.base = base
         self.name = name
         self._handlers = handlers
+        # Complete: this service answers every key under its base (an unknown operation with
+        # an error). A queryable that is not complete makes a peer send every query to its
+        # router as well, in case somebody else answers part of it: a message and a reply more.
         self._queryable = session.declare_queryable(
-            f"{base}/*", zenoh.handlers.FifoChannel(QUEUE_CAPACITY)
+            f"{base}/*", zenoh.handlers.FifoChannel(QUEUE_CAPACITY), complete=True
         )
         # The channel's receiving end, apart from the queryable: undeclaring the queryable
         # closes it, which is how the worker learns to stop.
