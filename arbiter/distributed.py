@@ -23,7 +23,7 @@ import zenoh
 from agents.remote import RemoteAgent
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, Handover, new_lease, play_game
+from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game
 from arbiter.journal import Journal, RunLog
 from arbiter.measures import WindowRecorder, WindowRow
 from arbiter.membership import Membership
@@ -68,10 +68,8 @@ class _Drawn:
     imitator: str
     #: how many agents the pair was drawn from (the journal keeps it for resuming the draws)
     population: int
-    #: both agents are marked busy for this game
-    reserved: bool = False
-    #: its lease, when the game before on this world handed it over
-    handover: Handover | None = None
+    #: its lease, when the game before on this world granted it ahead
+    ahead: NextLease | None = None
 
     @property
     def pair(self) -> tuple[str, str]:
@@ -365,12 +363,10 @@ class DistributedArbiter:
         schedule: _Schedule,
         *,
         wait: bool = True,
-        holding: tuple[str, ...] = (),
     ) -> _Drawn | None:
-        """The next game for this world, its pair drawn and (if it can be) reserved; None
-        when no game is left. With ``wait=False``, None at once when no game can be drawn
-        now, and a pair busy elsewhere is left unreserved; ``holding`` are the agents of
-        this world's game just decided, which the next game may have too."""
+        """The next game for this world, its pair drawn and reserved; None when no game is
+        left. With ``wait=False`` (drawing ahead), None at once when no game can be drawn now,
+        and the pair is not reserved: that waits until the game is played."""
         with schedule.changed:
             # Take a number only when this world and two agents are there and the number is
             # inside the open window: a thread of a world that is gone must not hold one.
@@ -391,11 +387,8 @@ class DistributedArbiter:
                 schedule.next_number += 1
             i, m = pairing.draw(len(live_agents))
             drawn = _Drawn(number, live_agents[i], live_agents[m], len(live_agents))
-            if wait:
-                return drawn if self._reserve(drawn, schedule) else None
-            if not (set(drawn.pair) - set(holding)) & schedule.busy:
-                schedule.busy.update(drawn.pair)
-                drawn.reserved = True
+            if wait and not self._reserve(drawn, schedule):
+                return None
             return drawn
 
     def _reserve(self, drawn: _Drawn, schedule: _Schedule) -> bool:
@@ -406,7 +399,6 @@ class DistributedArbiter:
                     return False
                 schedule.changed.wait(timeout=0.2)
             schedule.busy.update(drawn.pair)
-            drawn.reserved = True
             return True
 
     def _world_loop(
@@ -419,31 +411,36 @@ class DistributedArbiter:
         finished: queue.SimpleQueue[GameRecord],
     ) -> None:
         world = self.worlds[world_id]
-        ahead: _Drawn | None = None
+        ahead: _Drawn | None = None  # drawn as the game before started, its lease granted then
         while True:
-            if ahead is None:
+            with schedule.changed:
+                # a voided game is played again before the game drawn ahead, as in simulate
+                retry_first = ahead is None or (
+                    bool(schedule.retry) and schedule.retry[0] < ahead.number
+                )
+            if retry_first:
                 chosen = self._next_game(world_id, pairing, schedule)
-            elif self.stop.is_set() or not (ahead.reserved or self._reserve(ahead, schedule)):
+            elif self.stop.is_set() or not self._reserve(ahead, schedule):  # type: ignore[arg-type]
                 chosen = None
             else:
-                chosen = ahead
-            ahead = None
+                chosen, ahead = ahead, None
             if chosen is None:
                 return
             number, initiator, imitator, population = chosen.fields()
             game = GameId(run, number)
-            handed = chosen.handover
-            lease = handed.lease if handed is not None and handed.granted else None
+            granted = chosen.ahead
+            lease = granted.lease if granted is not None and granted.granted else None
 
-            def prepare(holding: tuple[str, ...] = chosen.pair) -> Handover | None:
-                # The game just decided: draw the next one now, and hand its lease over with
-                # this one's release if its agents are free (or are this game's).
+            def draw_ahead() -> NextLease | None:
+                # As this game starts: draw the next one on this world and grant its lease
+                # while this one is played (its agents are reserved only when it starts).
                 nonlocal ahead
-                drawn = self._next_game(world_id, pairing, schedule, wait=False, holding=holding)
-                ahead = drawn
-                if drawn is None or not drawn.reserved:
+                if ahead is not None:
                     return None
-                drawn.handover = Handover(
+                drawn = self._next_game(world_id, pairing, schedule, wait=False)
+                if drawn is None:
+                    return None
+                drawn.ahead = NextLease(
                     new_lease(
                         world_id=world_id,
                         game=GameId(run, drawn.number),
@@ -451,7 +448,8 @@ class DistributedArbiter:
                         duration=4 * self.timeout,
                     )
                 )
-                return drawn.handover
+                ahead = drawn
+                return drawn.ahead
 
             with self._games_lock:
                 self._in_flight.add(game)
@@ -468,7 +466,7 @@ class DistributedArbiter:
                     lease_duration=4 * self.timeout,
                     lease=lease,
                     on_decided=self._journal_game(population),
-                    next_game=prepare,
+                    next_game=draw_ahead,
                 )
             except GameVoided as void:
                 with self._games_lock:
@@ -512,8 +510,6 @@ class DistributedArbiter:
             with schedule.changed:
                 schedule.consecutive_voids = 0
                 schedule.busy.difference_update((initiator, imitator))
-                if ahead is not None and ahead.reserved:
-                    schedule.busy.update(ahead.pair)  # the next game has some of them too
                 schedule.changed.notify_all()
             finished.put(record)
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from protocol.errors import GameError
 from protocol.messages import GameId, GameStart, Lease, Role, Variant
-from protocol.ports import AgentPort, WorldPort
+from protocol.ports import AgentPort, Later, WorldPort
 from world.types import ActionSpace
 
 logger = logging.getLogger(__name__)
@@ -34,9 +34,9 @@ class GameRecord:
 
 
 @dataclass(slots=True)
-class Handover:
-    """The next game's lease on the same world, granted in the same step as this game's
-    release; ``granted`` tells whether the world took it."""
+class NextLease:
+    """The next game's lease on the same world, granted ahead while this game is played (so
+    the next game starts without a grant's round trip); ``granted``: the world took it."""
 
     lease: Lease
     granted: bool = False
@@ -90,7 +90,7 @@ def play_game(
     lease_duration: float = 30.0,
     lease: Lease | None = None,
     on_decided: Callable[[GameRecord], None] | None = None,
-    next_game: Callable[[], Handover | None] | None = None,
+    next_game: Callable[[], NextLease | None] | None = None,
 ) -> GameRecord:
     """Play one game (paper, figs 4 and 10); GameVoided if any participant fails.
 
@@ -98,10 +98,9 @@ def play_game(
     voided game changes no memory. ``on_decided`` is called with the record after both have
     concluded and before they commit (the arbiter's journal writes it there).
 
-    ``lease`` is this game's lease if the game before handed it over (already granted);
-    otherwise a new one is granted first. ``next_game``, called once the game is decided,
-    may give the next game's lease on this world: it is granted in the same step as this
-    game's release, which saves the next game its grant's round trip.
+    ``lease`` is this game's lease if it was granted ahead; otherwise one is granted first.
+    ``next_game``, called as the game starts, may give the next game's lease on this world,
+    which is granted while this game is played.
     """
     if lease is None:
         lease = new_lease(
@@ -117,10 +116,15 @@ def play_game(
     def start(role: Role, partner: AgentPort) -> GameStart:
         return GameStart(game, run_seed, role, partner.agent_id, variant, space, lease)
 
+    ahead: NextLease | None = None
+    granting_ahead: Later | None = None
     begun: list[AgentPort] = []
     try:
         if granting:
             world.grant(lease)
+        ahead = next_game() if next_game is not None else None
+        if ahead is not None:
+            granting_ahead = _grant_ahead(world, ahead, game)
         begun.append(initiator)
         shown = initiator.initiate(start(Role.INITIATOR, imitator))
         success = False
@@ -149,54 +153,76 @@ def play_game(
                     "could not abort game %s on %s: %s", game, agent.agent_id, abort_error
                 )
         world_release(world, lease.token, game)
+        _granted_ahead(ahead, granting_ahead, game)
+        if ahead is not None and ahead.granted:
+            # This game is played again first: the next game is granted anew when it comes.
+            world_release(world, ahead.lease.token, game)
+            ahead.granted = False
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
+    _granted_ahead(ahead, granting_ahead, game)
     # Decided: the game counts. A participant that misses its commit now has left, and takes
     # up the game from its last saved memory when it comes back.
-    handover = next_game() if next_game is not None else None
-    then_grant = handover.lease if handover is not None else None
     if all(hasattr(agent, "commit_later") for agent in begun) and hasattr(world, "release_later"):
-        # Remote ports: the commits and the release (with the next grant) at once, one round
-        # trip for all; an agent that plays the next game too gets its commit with that
-        # game's first request to it, which saves the query.
-        continuing = set(then_grant.agents) if then_grant is not None else set()
+        # Remote ports. An agent that plays the next game on this world gets its commit with
+        # that game's first request to it; the others' commits go at once, all together.
+        continuing = set(ahead.lease.agents) if ahead is not None else set()
         started = []
         for agent in begun:
             if agent.agent_id in continuing and hasattr(agent, "defer_commit"):
                 agent.defer_commit(game)
             else:
                 started.append(agent.commit_later(game))  # type: ignore[attr-defined]
-        release = world.release_later(lease.token, then_grant=then_grant)
+        release = world.release_later(lease.token)
         for later in started:
             try:
                 later.wait()
             except (GameError, OSError, TimeoutError) as exc:
                 logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)
-        try:
-            release.wait()
-        except (GameError, OSError, TimeoutError) as exc:
-            logger.warning("could not release the lease of game %s: %s", game, exc)
-        else:
-            if handover is not None:
-                handover.granted = True
+        if ahead is None or not ahead.granted:
+            try:
+                release.wait()
+            except (GameError, OSError, TimeoutError) as exc:
+                logger.warning("could not release the lease of game %s: %s", game, exc)
+        # Otherwise the release is not waited for: the next game's lease, granted ahead,
+        # ends this one at its first use if the release were lost.
         return record
     try:
         _together(begun, "commit", game)
     except (GameError, OSError, TimeoutError) as exc:
         logger.warning("game %s counts, but a participant missed its commit: %s", game, exc)
-    granted = world_release(world, lease.token, game, then_grant=then_grant)
-    if handover is not None:
-        handover.granted = granted
+    world_release(world, lease.token, game)
     return record
 
 
-def world_release(
-    world: WorldPort, token: str, game: GameId, *, then_grant: Lease | None = None
-) -> bool:
-    """End a lease (and grant ``then_grant`` in the same step); False, with a warning, if the
-    world did not answer or refused (an unreleased lease expires)."""
+def _grant_ahead(world: WorldPort, ahead: NextLease, game: GameId) -> Later | None:
+    """Grant the next game's lease: started on a remote world (the answer is taken once this
+    game is decided or voided), done at once on a local one."""
+    if hasattr(world, "grant_later"):
+        later: Later = world.grant_later(ahead.lease)
+        return later
     try:
-        world.release(token, then_grant=then_grant)
+        world.grant(ahead.lease)
+    except (GameError, OSError, TimeoutError) as exc:
+        logger.warning("the lease of the game after %s was not granted ahead: %s", game, exc)
+    else:
+        ahead.granted = True
+    return None
+
+
+def _granted_ahead(ahead: NextLease | None, granting: Later | None, game: GameId) -> None:
+    if ahead is None or granting is None:
+        return
+    try:
+        granting.wait()
+    except (GameError, OSError, TimeoutError) as exc:
+        logger.warning("the lease of the game after %s was not granted ahead: %s", game, exc)
+    else:
+        ahead.granted = True
+
+
+def world_release(world: WorldPort, token: str, game: GameId) -> None:
+    """End a lease; a world that cannot be reached lets it expire."""
+    try:
+        world.release(token)
     except (GameError, OSError, TimeoutError) as exc:
         logger.warning("could not release the lease of game %s: %s", game, exc)
-        return False
-    return True

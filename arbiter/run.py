@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, Handover, new_lease, play_game
+from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game
 from arbiter.measures import WindowRecorder, WindowRow
 from protocol.messages import GameId
 from protocol.ports import AgentPort, WorldPort
@@ -75,24 +75,22 @@ def play_run(
     pairing = Pairing(run_seed)
     number = 1
     voids_in_a_row = 0
-    # The next game's pair and lease, drawn and handed over when a game is decided: the
-    # same draws in the same order as drawing each game at its start.
-    ahead: tuple[int, int, Handover] | None = None
+    # Games drawn ahead (the next game is drawn as a game starts, and its lease granted
+    # while it is played): number -> initiator, imitator, lease.
+    drawn: dict[int, tuple[int, int, NextLease]] = {}
     while number <= config.games:
-        if ahead is not None:
-            i, m, handover = ahead
-            lease = handover.lease if handover.granted else None
+        if number in drawn:
+            i, m, ahead = drawn.pop(number)
+            lease = ahead.lease if ahead.granted else None
         else:
             i, m = pairing.draw(len(ordered))
             lease = None
-        ahead = None
 
-        def draw_next(following: int = number + 1) -> Handover | None:
-            nonlocal ahead
-            if following > config.games:
+        def draw_next(following: int = number + 1) -> NextLease | None:
+            if following > config.games or following in drawn:
                 return None
             i, m = pairing.draw(len(ordered))
-            handover = Handover(
+            ahead = NextLease(
                 new_lease(
                     world_id=world_id,
                     game=GameId(run, following),
@@ -100,8 +98,8 @@ def play_run(
                     duration=GAME_LEASE_SECONDS,
                 )
             )
-            ahead = (i, m, handover)
-            return handover
+            drawn[following] = (i, m, ahead)
+            return ahead
 
         try:
             record = play_game(

@@ -38,13 +38,12 @@ class WorldPort(Protocol):
         ...
 
     def grant(self, lease: Lease) -> None:
-        """Accept a lease (the arbiter's call)."""
+        """Accept a lease (the arbiter's call): the current one, or the next game's, granted
+        ahead while this one is played."""
         ...
 
-    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
-        """End a lease early (the arbiter's call); unknown tokens are ignored. ``then_grant``
-        is granted in the same step: the next game's lease, handed over with no round trip
-        of its own."""
+    def release(self, token: str) -> None:
+        """End a lease early (the arbiter's call); unknown tokens are ignored."""
         ...
 
 

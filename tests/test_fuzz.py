@@ -81,7 +81,7 @@ class Rig:
             agent.busy,
             categories,
             self.world.executions,
-            self.world.leases._active() is not None,
+            [lease.token for lease, _ in self.world.leases.in_force()],
         )
 
 

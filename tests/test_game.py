@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from agents.params import GameParams
-from arbiter.game import GameVoided, Handover, new_lease, play_game
+from arbiter.game import GameVoided, NextLease, new_lease, play_game
 from protocol.errors import BadRequest, Busy, LeaseRefused, UnknownGame
 from protocol.messages import GameId, GameStart, Role
 from tests.helpers import agents_on, quiet_world
@@ -135,9 +135,10 @@ def test_the_world_moves_only_under_a_valid_lease() -> None:
     with pytest.raises(LeaseRefused):
         a.initiate(forged)
     assert a.size() == 0
-    with pytest.raises(Busy):
+    world.grant(new_lease(world_id="world-0", game=GameId(0, 2), agents=("c", "d"), duration=30))
+    with pytest.raises(Busy):  # a current lease and a next one granted ahead: no third
         world.grant(
-            new_lease(world_id="world-0", game=GameId(0, 2), agents=("c", "d"), duration=30)
+            new_lease(world_id="world-0", game=GameId(0, 3), agents=("e", "f"), duration=30)
         )
     a.initiate(start)
     world.release(lease.token)
@@ -147,11 +148,11 @@ def test_the_world_moves_only_under_a_valid_lease() -> None:
         )
 
 
-def test_a_release_hands_the_next_lease_over_in_one_step() -> None:
+def test_the_next_lease_is_granted_ahead_and_ends_the_current_one_at_its_first_use() -> None:
     world = quiet_world()
     first = new_lease(world_id="world-0", game=GameId(0, 1), agents=("a", "b"), duration=30)
     second = new_lease(world_id="world-0", game=GameId(0, 2), agents=("b", "c"), duration=30)
-    stranger = new_lease(world_id="world-0", game=GameId(0, 3), agents=("d", "e"), duration=30)
+    third = new_lease(world_id="world-0", game=GameId(0, 3), agents=("d", "e"), duration=30)
     action = np.array([[0.18, 0.0, 0.2], [0.2, 0.02, 0.2]])
 
     def moves(lease, performer, game) -> bool:
@@ -165,32 +166,35 @@ def test_a_release_hands_the_next_lease_over_in_one_step() -> None:
         return True
 
     world.grant(first)
-    # refused handovers change nothing: a bad next lease, or a release of a lease that is not
-    # the active one while the active one is still on
-    bad = new_lease(world_id="world-9", game=GameId(0, 2), agents=("b", "c"), duration=30)
-    with pytest.raises(BadRequest):
-        world.release(first.token, then_grant=bad)
-    with pytest.raises(Busy):
-        world.release(stranger.token, then_grant=second)
-    assert moves(first, "a", 1) and not moves(second, "b", 2)
-    world.release(first.token, then_grant=second)
-    assert not moves(first, "a", 1) and moves(second, "c", 2)
+    world.grant(second)  # ahead
+    with pytest.raises(Busy):  # a current and a next lease: no third
+        world.grant(third)
+    assert moves(first, "a", 1) and moves(first, "b", 1)
+    assert not moves(second, "a", 2)  # the next lease is for its own agents only
+    assert moves(first, "a", 1), "a refused use of the next lease ended the current one"
+    assert moves(second, "c", 2)  # the next game has begun: the current lease is over
+    assert not moves(first, "a", 1)
+    world.grant(third)  # the next slot is free again
+    world.release(second.token)  # releasing the current one makes the next current
+    assert not moves(second, "c", 2) and moves(third, "d", 3)
+    world.release(first.token)  # a stale release changes nothing
+    assert moves(third, "e", 3)
 
 
-def test_played_games_hand_their_leases_over_and_give_what_granting_each_gives() -> None:
-    def run(handing_over: bool) -> list[tuple[bool, int, int | None]]:
+def test_leases_granted_ahead_give_the_games_that_granting_each_gives() -> None:
+    def run(ahead: bool) -> list[tuple[bool, int, int | None]]:
         world = quiet_world()
         a, b = agents_on(world, ["a", "b"])
         records: list[tuple[bool, int, int | None]] = []
-        handed: list[Handover] = []
+        granted: list[NextLease] = []
         for number in range(1, 9):
 
-            def next_game(following: int = number + 1) -> Handover:
+            def next_game(following: int = number + 1) -> NextLease:
                 lease = new_lease(
                     world_id="world-0", game=GameId(0, following), agents=("a", "b"), duration=30
                 )
-                handed.append(Handover(lease))
-                return handed[-1]
+                granted.append(NextLease(lease))
+                return granted[-1]
 
             record = play_game(
                 game=GameId(0, number),
@@ -201,13 +205,13 @@ def test_played_games_hand_their_leases_over_and_give_what_granting_each_gives()
                 world_id="world-0",
                 variant="imitator-learns",
                 space="cartesian",
-                lease=handed[-1].lease if handed else None,
-                next_game=next_game if handing_over else None,
+                lease=granted[-1].lease if granted else None,
+                next_game=next_game if ahead else None,
             )
-            assert all(h.granted for h in handed)
+            assert all(g.granted for g in granted)
             records.append((record.success, record.initiator_size, record.imitator_size))
-        if handing_over:
-            assert len(handed) == 8  # every game after the first played on a handed-over lease
+        if ahead:
+            assert len(granted) == 8  # every game after the first played on a lease granted ahead
         return records
 
     assert run(True) == run(False)

@@ -70,9 +70,8 @@ class Rig:
             staged = agent._game  # the game under way, if any: compared by identity
             agents.append((agent_id, memory_snapshot(agent), agent.busy, id(staged)))
         world = self.pop.world_services[WORLD].world
-        active = world.leases._active()  # the lease in force (an expired one is dropped)
-        lease = None if active is None else (active.lease.token, active.expires)
-        return (tuple(agents), world.executions, lease)
+        leases = [(lease.token, expires) for lease, expires in world.leases.in_force()]
+        return (tuple(agents), world.executions, leases)
 
     def wire_state(self) -> tuple[Any, ...]:
         """The agent's state as its own queryables report it (so it also keeps serving)."""
@@ -279,12 +278,6 @@ def _grant(rig: Rig, **changes: Any) -> bytes:
     body = lease_to_wire(rig.lease())
     body.update(changes)
     return encode({"lease": body})
-
-
-def _handover(rig: Rig, **changes: Any) -> bytes:
-    body = lease_to_wire(rig.lease())
-    body.update(changes)
-    return encode({"token": "x" * 32, "then_grant": body})
 
 
 CASES: dict[str, Case] = {
@@ -639,30 +632,6 @@ CASES: dict[str, Case] = {
     "release-missing-token": Case(
         "world", "release", lambda r: encode({}), "bad-request", ("'token' is missing",)
     ),
-    "release-then-grant-not-map": Case(
-        "world",
-        "release",
-        lambda r: encode({"token": "x" * 32, "then_grant": "lease"}),
-        "bad-request",
-        ("'then_grant' must be map",),
-    ),
-    "release-then-grant-other-world": Case(
-        "world",
-        "release",
-        lambda r: _handover(r, world="world-5"),
-        "bad-request",
-        ("world-5",),
-    ),
-    "release-then-grant-short-token": Case(
-        "world", "release", lambda r: _handover(r, token="abc"), "bad-request", ("too short",)
-    ),
-    "release-then-grant-nan-duration": Case(
-        "world",
-        "release",
-        lambda r: _handover(r, duration=float("nan")),
-        "bad-request",
-        ("finite",),
-    ),
 }
 
 
@@ -693,11 +662,11 @@ def test_execute_under_a_lease_that_does_not_cover_the_request_is_refused(rig: R
         expect_error(rig, key, _execute(rig, lease, key=other_game), "lease", ("game 1001",))
         far = np.array([[5.0, 5.0, 5.0], [6.0, 6.0, 6.0]])  # metres away from a 0.5 m arm
         expect_error(rig, key, _execute(rig, lease, action=far), "unreachable", ("outside",))
-        # a second lease while this one is active, granted or handed over from another lease
-        expect_error(rig, rig.key("world", "grant"), _grant(rig), "leased", ("leased for game",))
-        expect_error(
-            rig, rig.key("world", "release"), _handover(rig), "leased", ("leased for game",)
-        )
+        # a third lease while this one is active and the next is granted ahead
+        ahead = rig.lease(game=1001)
+        rig.grant(ahead)
+        expect_error(rig, rig.key("world", "grant"), _grant(rig), "leased", ("is next",))
+        rig.release(ahead)
         # and the lease itself still works: the world was not left in a bad state
         reply = call(rig.session, key, {**_decoded(_execute(rig, lease))}, timeout=5)
         assert reply["observation"].shape[1] == 3
@@ -710,7 +679,7 @@ def test_an_expired_lease_is_refused(rig: Rig) -> None:
     rig.grant(lease)
     book = rig.pop.world_services[WORLD].world.leases
     deadline = time.monotonic() + 5
-    while book._current is not None and time.monotonic() < book._current.expires:
+    while book.in_force():  # until the lease's own expiry drops it
         assert time.monotonic() < deadline
         time.sleep(0.01)  # waiting for a clock, not for membership
     try:

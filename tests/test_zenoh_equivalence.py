@@ -104,25 +104,13 @@ def test_two_worlds_play_every_game_once_and_never_one_agent_in_two_games() -> N
         played_on: dict[int, list[str]] = defaultdict(list)
         for world_id, service in pop.world_services.items():
             book = service.world.leases
-            original_grant, original_release = book.grant, book.release
+            original_grant = book.grant
 
             def grant(lease: Any, _original: Any = original_grant, _w: str = world_id) -> None:
                 _original(lease)
                 played_on[lease.game.game].append(_w)
 
-            def release(
-                token: str,
-                *,
-                then_grant: Any = None,
-                _original: Any = original_release,
-                _w: str = world_id,
-            ) -> None:
-                _original(token, then_grant=then_grant)
-                if then_grant is not None:  # the next game's lease, handed over
-                    played_on[then_grant.game.game].append(_w)
-
             book.grant = grant  # type: ignore[method-assign]
-            book.release = release  # type: ignore[method-assign]
         result = pop.arbiter.play_run(0, reference.run_seed)
         voided = pop.arbiter.voided
     numbers = [record.game.game for record in result.games]

@@ -118,8 +118,7 @@ def memory_snapshot(agent: Agent, *, decided_before: int | None = None) -> tuple
         agent.run,
         memory.next_id,
         tuple(
-            (c.id, c.action.tobytes(), c.observation.tobytes(), c.usage, c.success)
-            for c in memory
+            (c.id, c.action.tobytes(), c.observation.tobytes(), c.usage, c.success) for c in memory
         ),
     )
 

@@ -19,28 +19,27 @@ class _Granted:
 
 
 class LeaseBook:
-    """One lease at a time: the world has one arm, so games on it are serial.
+    """The current lease and, granted ahead, the next: the world has one arm, so games on it
+    are serial, and the arbiter grants the next game's lease while this one is played.
 
-    Expiry runs on this process's monotonic clock from the moment of the grant.
+    The next lease becomes the current one when the current is released or when the next
+    is first used: its token reaches its agents only when the arbiter starts that game, so
+    its use says the current game is over. Expiry runs on this process's monotonic clock
+    from the moment of each grant.
     """
 
     def __init__(self, world_id: str, *, clock: Callable[[], float] = time.monotonic) -> None:
         self.world_id = world_id
         self._clock = clock
         self._current: _Granted | None = None
+        self._next: _Granted | None = None
 
-    def _active(self) -> _Granted | None:
-        if self._current is not None and self._clock() >= self._current.expires:
+    def _expire(self) -> None:
+        now = self._clock()
+        if self._current is not None and now >= self._current.expires:
             self._current = None
-        return self._current
-
-    def grant(self, lease: Lease) -> None:
-        """Accept ``lease``; WorldLeased if another lease is still active."""
-        self._check(lease)
-        active = self._active()
-        if active is not None and active.lease.token != lease.token:
-            raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
-        self._current = _Granted(lease, self._clock() + lease.duration)
+        if self._next is not None and now >= self._next.expires:
+            self._next = None
 
     def _check(self, lease: Lease) -> None:
         if lease.world_id != self.world_id:
@@ -54,35 +53,59 @@ class LeaseBook:
         if len(lease.token) < 16:
             raise BadRequest("lease token is too short to be unguessable (16 characters at least)")
 
-    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
-        """End the lease ``token`` if it is the current one; then grant ``then_grant``, if
-        given, in the same step (the next game's lease, handed over without a round trip of
-        its own). A ``then_grant`` that is refused leaves the book as it was."""
-        if then_grant is not None:
-            self._check(then_grant)
-            active = self._active()
-            if active is not None and active.lease.token not in (token, then_grant.token):
-                raise WorldLeased(f"world {self.world_id} is leased for game {active.lease.game}")
+    def grant(self, lease: Lease) -> None:
+        """Accept ``lease`` as the current lease, or as the next if one is current;
+        WorldLeased if both are taken."""
+        self._check(lease)
+        self._expire()
+        granted = _Granted(lease, self._clock() + lease.duration)
+        current, following = self._current, self._next
+        if current is None or current.lease.token == lease.token:
+            self._current = granted
+        elif following is None or following.lease.token == lease.token:
+            self._next = granted
+        else:
+            raise WorldLeased(
+                f"world {self.world_id} is leased for game {current.lease.game}, and game "
+                f"{following.lease.game} is next"
+            )
+
+    def release(self, token: str) -> None:
+        """End the lease ``token`` (current or next); a next lease becomes the current one."""
         if self._current is not None and self._current.lease.token == token:
-            self._current = None
-        if then_grant is not None:
-            self._current = _Granted(then_grant, self._clock() + then_grant.duration)
+            self._current, self._next = self._next, None
+        elif self._next is not None and self._next.lease.token == token:
+            self._next = None
+
+    def in_force(self) -> list[tuple[Lease, float]]:
+        """The leases in force and when each expires, the current one first."""
+        self._expire()
+        return [(g.lease, g.expires) for g in (self._current, self._next) if g is not None]
 
     def revoke(self) -> None:
-        """End whatever lease is active (an arbiter taking over after a crash)."""
-        self._current = None
+        """End every lease (an arbiter taking over after a crash)."""
+        self._current = self._next = None
 
     def check(self, token: str, *, performer: str, key: ExecutionKey) -> Lease:
-        """The lease that allows ``performer`` to execute ``key``; LeaseRefused saying why not."""
-        active = self._active()
-        if active is None or active.lease.token != token:
+        """The lease that allows ``performer`` to execute ``key``; LeaseRefused saying why not.
+
+        A valid use of the next lease ends the current one.
+        """
+        self._expire()
+        if self._current is not None and self._current.lease.token == token:
+            granted = self._current
+        elif self._next is not None and self._next.lease.token == token:
+            granted = self._next
+        else:
             raise LeaseRefused(
                 f"no valid lease with that token on world {self.world_id} "
                 "(missing, forged, expired or released)"
             )
-        lease = active.lease
+        lease = granted.lease
         if performer not in lease.agents:
             raise LeaseRefused(f"the lease of game {lease.game} is not for {performer!r}")
         if key.game != lease.game.game:
             raise LeaseRefused(f"the lease is for game {lease.game.game}, not game {key.game}")
+        if granted is self._next:
+            self._current, self._next = self._next, None
         return lease

@@ -9,7 +9,7 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.messages import Lease
-from protocol.rpc import Later, call, submit
+from protocol.rpc import Later, Pending, submit
 from protocol.wire import array_field, info_from_wire, key_to_wire, lease_to_wire
 from world.types import ActionSpace, ExecutionKey, FloatArray, WorldInfo
 
@@ -26,10 +26,13 @@ class RemoteWorld:
         self.timeout = timeout
         self._info: WorldInfo | None = None
 
-    def _call(self, operation: str, body: dict[str, Any]) -> dict[str, Any]:
-        return call(
+    def _submit(self, operation: str, body: dict[str, Any]) -> Pending:
+        return submit(
             self._session, self._keys.world(self.world_id, operation), body, timeout=self.timeout
         )
+
+    def _call(self, operation: str, body: dict[str, Any]) -> dict[str, Any]:
+        return self._submit(operation, body).result()
 
     def info(self) -> WorldInfo:
         """The world's info (asked once, then remembered)."""
@@ -60,26 +63,17 @@ class RemoteWorld:
         """Hand the world a lease."""
         self._call("grant", {"lease": lease_to_wire(lease)})
 
-    @staticmethod
-    def _release_body(token: str, then_grant: Lease | None) -> dict[str, Any]:
-        body: dict[str, Any] = {"token": token}
-        if then_grant is not None:
-            body["then_grant"] = lease_to_wire(then_grant)
-        return body
+    def grant_later(self, lease: Lease) -> Later:
+        """Start grant; ``wait()`` for its answer."""
+        return Later(self._submit("grant", {"lease": lease_to_wire(lease)}).result)
 
-    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
-        """End a lease; grant ``then_grant`` in the same step, if given."""
-        self._call("release", self._release_body(token, then_grant))
+    def release(self, token: str) -> None:
+        """End a lease."""
+        self._call("release", {"token": token})
 
-    def release_later(self, token: str, *, then_grant: Lease | None = None) -> Later:
+    def release_later(self, token: str) -> Later:
         """Start release; ``wait()`` for its answer."""
-        pending = submit(
-            self._session,
-            self._keys.world(self.world_id, "release"),
-            self._release_body(token, then_grant),
-            timeout=self.timeout,
-        )
-        return Later(pending.result)
+        return Later(self._submit("release", {"token": token}).result)
 
     def revoke(self) -> None:
         """End whatever lease is active."""

@@ -40,10 +40,7 @@ class WorldService:
         return {}
 
     def _release(self, body: dict[str, Any]) -> dict[str, Any]:
-        token = field(body, "token", "str")
-        then = body.get("then_grant")
-        then_grant = None if then is None else lease_from_wire(field(body, "then_grant", "map"))
-        self.world.release(token, then_grant=then_grant)
+        self.world.release(field(body, "token", "str"))
         return {}
 
     def _revoke(self, _body: dict[str, Any]) -> dict[str, Any]:

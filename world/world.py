@@ -57,12 +57,12 @@ class World:
         return self._info
 
     def grant(self, lease: Lease) -> None:
-        """Accept a lease from the arbiter."""
+        """Accept a lease from the arbiter (the current one, or the next game's ahead)."""
         self.leases.grant(lease)
 
-    def release(self, token: str, *, then_grant: Lease | None = None) -> None:
-        """End a lease early; grant ``then_grant`` in the same step, if given."""
-        self.leases.release(token, then_grant=then_grant)
+    def release(self, token: str) -> None:
+        """End a lease early."""
+        self.leases.release(token)
 
     def revoke(self) -> None:
         """End any active lease (the arbiter's call when it takes over a run)."""
