@@ -25,8 +25,9 @@ from world.pybullet_backend import PybulletBackend
 from world.types import Calibration
 
 SEED = 20240613
-IDENTITY = Calibration(rotation=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-                       translation=(0.0, 0.0, 0.0))
+IDENTITY = Calibration(
+    rotation=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), translation=(0.0, 0.0, 0.0)
+)
 
 
 def bench(resolution: tuple[int, int], *, poses: int, actions: int) -> dict[str, float]:
@@ -73,14 +74,18 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     args = parser.parse_args()
     poses, actions = (10, 4) if args.quick else (40, 15)
-    print(f"{'resolution':>10} {'render ms':>10} {'vision ms':>10} {'vision f/s':>11}"
-          f" {'action s':>9} {'sim s':>6} {'frames':>7} {'real-time x':>12}")
+    print(
+        f"{'resolution':>10} {'render ms':>10} {'vision ms':>10} {'vision f/s':>11}"
+        f" {'action s':>9} {'sim s':>6} {'frames':>7} {'real-time x':>12}"
+    )
     for resolution in ((160, 120), (320, 240), (640, 480)):
         row = bench(resolution, poses=poses, actions=max(2, actions // (resolution[0] // 160)))
         name = f"{resolution[0]}x{resolution[1]}"
-        print(f"{name:>10} {row['render_ms']:10.2f} {row['vision_ms']:10.2f}"
-              f" {row['vision_fps']:11.0f} {row['action_s']:9.3f} {row['simulated_s']:6.2f}"
-              f" {row['frames']:7.1f} {row['realtime']:12.2f}")
+        print(
+            f"{name:>10} {row['render_ms']:10.2f} {row['vision_ms']:10.2f}"
+            f" {row['vision_fps']:11.0f} {row['action_s']:9.3f} {row['simulated_s']:6.2f}"
+            f" {row['frames']:7.1f} {row['realtime']:12.2f}"
+        )
 
 
 if __name__ == "__main__":

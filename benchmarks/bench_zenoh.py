@@ -7,7 +7,9 @@
 (a) Round trip: a router process (``imitation router``), an echo queryable in a child process
 started as a new program (this file, ``echo`` mode), and the querier here, all on loopback on a
 free port; a raw echo (the reply sent from the callback) and the project's own request/reply
-path (``protocol.rpc``: msgpack, a service thread) are timed query by query.
+path (``protocol.rpc``: msgpack, a service thread) are timed query by query. Both ways a
+population can be connected are measured: clients through the router, and peers that meet
+through the router and then talk over direct links (what ``imitation up`` runs).
 
 (b) Game rate: ``imitation up`` and ``imitation simulate`` with the same configuration (no
 random baseline, so only the games are timed), 1 world with 2 agents (serial games) and 4
@@ -63,10 +65,15 @@ def wait_listening(port: int, process: subprocess.Popen[bytes], timeout: float =
 # -- the echo child -----------------------------------------------------------------------------
 
 
-def serve_echo(endpoint: str) -> int:
+def _connection(endpoint: str, mode: str) -> Connection:
+    listen = ("tcp/127.0.0.1:0",) if mode == "peer" else ()
+    return Connection(mode=mode, connect=(endpoint,), listen=listen, prefix=PREFIX)
+
+
+def serve_echo(endpoint: str, mode: str) -> int:
     """The child: a raw echo queryable and an rpc echo service, until SIGTERM."""
     stop = stop_on_signals()
-    session = Connection(mode="client", connect=(endpoint,), prefix=PREFIX).open()
+    session = _connection(endpoint, mode).open()
     try:
 
         def echo(query: object) -> None:
@@ -76,7 +83,7 @@ def serve_echo(endpoint: str) -> int:
             except Exception as exc:  # never let a callback raise
                 print(f"echo failed: {exc!r}", file=sys.stderr)
 
-        queryable = session.declare_queryable(RAW_KEY, echo)
+        queryable = session.declare_queryable(RAW_KEY, echo, complete=True)
         service = Service(session, SERVICE_BASE, {"echo": lambda body: body}, name="echo")
         token = session.liveliness().declare_token(READY_KEY)
         try:
@@ -102,8 +109,9 @@ def _times(count: int, once: Callable[[], None]) -> list[float]:
     return out
 
 
-def round_trips(queries: int) -> dict[str, list[float]]:
-    """Seconds per query: raw echo and the project's rpc, querier -> router -> echo child."""
+def round_trips(queries: int, mode: str) -> dict[str, list[float]]:
+    """Seconds per query: raw echo and the project's rpc, between this process and the echo
+    child, as clients of the router or as peers (direct links once they have met)."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     python = sys.executable
@@ -117,11 +125,19 @@ def round_trips(queries: int) -> dict[str, list[float]]:
     try:
         wait_listening(port, router)
         echo = subprocess.Popen(
-            [python, str(Path(__file__).resolve()), "echo", "--connect", endpoint],
+            [
+                python,
+                str(Path(__file__).resolve()),
+                "echo",
+                "--connect",
+                endpoint,
+                "--mode",
+                mode,
+            ],
             cwd=ROOT,
             stdin=subprocess.DEVNULL,
         )
-        session = Connection(mode="client", connect=(endpoint,), prefix=PREFIX).open()
+        session = _connection(endpoint, mode).open()
         try:
             ready = threading.Event()
             subscriber = session.liveliness().declare_subscriber(
@@ -129,6 +145,8 @@ def round_trips(queries: int) -> dict[str, list[float]]:
             )
             if not ready.wait(60):
                 raise RuntimeError("the echo child did not come up within 60 s")
+            if mode == "peer":
+                time.sleep(2)  # until gossip has given the two peers their direct link
             payload = bytes(64)
 
             def raw() -> None:
@@ -143,8 +161,10 @@ def round_trips(queries: int) -> dict[str, list[float]]:
 
             _times(200, raw)  # warm up the routes
             _times(200, rpc)
-            result = {"raw echo queryable": _times(queries, raw)}
-            result["project rpc (msgpack + service thread)"] = _times(queries, rpc)
+            result: dict[str, list[float]] = {"raw": [], "rpc": []}
+            for _ in range(10):  # interleaved, so both see the same machine
+                result["raw"] += _times(queries // 10, raw)
+                result["rpc"] += _times(queries // 10, rpc)
             subscriber.undeclare()
             return result
         finally:
@@ -290,46 +310,57 @@ def _us(seconds: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="mode")
+    sub = parser.add_subparsers(dest="command")
     echo = sub.add_parser("echo", help="(internal) serve the echo queryables")
     echo.add_argument("--connect", required=True)
+    echo.add_argument("--mode", choices=("client", "peer"), default="client")
     parser.add_argument("--queries", type=int, default=2000)
     parser.add_argument("--games", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--skip-games", action="store_true", help="only the round trip")
     args = parser.parse_args(argv)
-    if args.mode == "echo":
-        return serve_echo(args.connect)
+    if args.command == "echo":
+        return serve_echo(args.connect, args.mode)
 
     print(
-        f"Zenoh query round trip: querier -> router -> echo child, 3 processes on loopback, "
-        f"{args.queries} queries after 200 warm-up"
+        f"Zenoh query round trip, this process and an echo child on loopback, {args.queries} "
+        "queries after 200 warm-up (raw and rpc interleaved)"
     )
-    trips = round_trips(args.queries)
-    print(f"  {'path':40s} {'median':>11s} {'p90':>11s} {'p99':>11s}")
-    for name, values in trips.items():
-        array = np.asarray(values)
-        print(
-            f"  {name:40s} {_us(float(np.median(array)))} "
-            f"{_us(float(np.percentile(array, 90)))} {_us(float(np.percentile(array, 99)))}"
-        )
-    rtt = float(np.median(trips["raw echo queryable"]))
-    rpc_rtt = float(np.median(trips["project rpc (msgpack + service thread)"]))
+    print(f"  {'path':58s} {'median':>11s} {'p90':>11s} {'p99':>11s}")
+    medians: dict[tuple[str, str], float] = {}
+    paths = {
+        "client": "clients, through the router",
+        "peer": "peers, direct link (as imitation up runs)",
+    }
+    for mode, where in paths.items():
+        trips = round_trips(args.queries, mode)
+        for kind, values in trips.items():
+            array = np.asarray(values)
+            medians[mode, kind] = float(np.median(array))
+            label = f"{where}: {'raw echo' if kind == 'raw' else 'project rpc'}"
+            print(
+                f"  {label:58s} {_us(medians[mode, kind])} "
+                f"{_us(float(np.percentile(array, 90)))} {_us(float(np.percentile(array, 99)))}"
+            )
     print()
     asked = queries_per_game(seed=args.seed)
     total = sum(asked.values())
-    overlapped = asked.get("conclude", 0) / 2 + asked.get("commit", 0) / 2
+    # Off the chain: the lease granted ahead and the release (neither is waited for before
+    # the next step) and the commits (deferred to the next request, or sent all at once);
+    # the two concludes run at once.
+    aside = sum(asked.get(op, 0) for op in ("grant", "release", "commit"))
+    chained = total - aside - asked.get("conclude", 0) / 2
     print(
         f"Queries per game (2 agents, 1 world, counted in process): {total:.2f} in all, "
-        f"{total - overlapped:.2f} one after another (the two conclude and the two commit "
-        "overlap)"
+        f"about {chained:.2f} one after another"
     )
     print("  " + ", ".join(f"{op} {n:.2f}" for op, n in asked.items()))
     if args.skip_games:
         return 0
 
     settings = [(2, 1), (8, 4)]
+    peer_rtt = medians["peer", "raw"]
     print()
     print(
         f"Game rate, {args.games} games a run, no baseline, median of {args.repeats} "
@@ -337,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     header = (
         f"  {'setting':20s} {'simulate':>12s} {'up':>12s} {'up/sim':>7s} "
-        f"{'up ms/game':>10s} {'RTTs/game':>9s} {'up wall':>8s}  same games"
+        f"{'up ms/game':>10s} {'peer RTTs':>9s} {'up wall':>8s}  same games"
     )
     print(header)
     serial_ms = None
@@ -359,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  {f'{agents} agents, {worlds} world' + ('s' if worlds > 1 else ''):20s} "
                 f"{args.games / sim_s:8.0f} g/s {args.games / up_s:8.0f} g/s "
-                f"{sim_s / up_s:7.2f} {per_game * 1e3:10.2f} {per_game / rtt:9.1f} "
+                f"{sim_s / up_s:7.2f} {per_game * 1e3:10.2f} {per_game / peer_rtt:9.1f} "
                 f"{float(rates['up_wall']):7.1f}s  "  # type: ignore[arg-type]
                 f"{'yes' if all(same) else 'no'} {same}"  # type: ignore[arg-type]
             )
@@ -368,11 +399,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"      each run (s): up {up_runs}; simulate {sim_runs}")
     assert serial_ms is not None
     print()
+    print(f"Serial game cost (1 world): {serial_ms:.2f} ms, in round trips of each path:")
+    for (mode, kind), rtt in medians.items():
+        label = f"{paths[mode]}: {'raw echo' if kind == 'raw' else 'project rpc'}"
+        print(f"  {label:58s} {rtt * 1e6:5.0f} us -> {serial_ms / (rtt * 1e3):5.1f}")
+    trips_per_game = serial_ms / (peer_rtt * 1e3)
+    verdict = "met" if trips_per_game <= TARGET_ROUND_TRIPS else "NOT met"
     print(
-        f"Serial game cost (1 world): {serial_ms:.2f} ms = {serial_ms / (rtt * 1e3):.1f} raw "
-        f"round trips of {rtt * 1e6:.0f} us ({serial_ms / (rpc_rtt * 1e3):.1f} project-rpc "
-        f"round trips of {rpc_rtt * 1e6:.0f} us); target at most {TARGET_ROUND_TRIPS} -> "
-        f"{'met' if serial_ms / (rtt * 1e3) <= TARGET_ROUND_TRIPS else 'NOT met'}"
+        f"Target: at most {TARGET_ROUND_TRIPS} round trips of the path up uses (peers, raw "
+        f"echo) -> {trips_per_game:.1f}: {verdict}"
     )
     print(
         "  (up's time is its arbiter's run from the journal; 'up wall' is the whole command, "
