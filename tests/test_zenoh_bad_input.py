@@ -771,6 +771,40 @@ def test_a_busy_agent_refuses_a_second_game_and_keeps_the_first(rig: Rig) -> Non
     assert memory_snapshot(service.agent) == before_game
 
 
+def test_a_commit_carried_by_a_request_keeps_the_concluded_game_and_only_that(rig: Rig) -> None:
+    service = rig.pop.agent_services[AGENT]
+    lease = rig.lease(game=1002)
+    game = game_id_to_wire(lease.game)
+    rig.grant(lease)
+    try:
+        call(rig.session, rig.key("agent", "initiate"), {"start": rig.start(lease)}, timeout=5)
+        call(
+            rig.session,
+            rig.key("agent", "judge"),
+            {"id": game, "observation": _OBSERVATION},
+            timeout=5,
+        )
+        size = call(
+            rig.session, rig.key("agent", "conclude"), {"id": game, "success": False}, timeout=5
+        )["size"]
+        # a malformed commit is refused before anything happens
+        expect_error(
+            rig, rig.key("agent", "status"), encode({"commit": 7}), "bad-request", ("'commit'",)
+        )
+        # a commit of another game changes nothing, and the request itself is answered
+        other = game_id_to_wire(GameId(0, 1003))
+        before = rig.state()
+        status = call(rig.session, rig.key("agent", "status"), {"commit": other}, timeout=5)
+        assert status["busy"] is True and rig.state() == before
+        # the concluded game is kept before the request that carries its commit is answered
+        status = call(rig.session, rig.key("agent", "status"), {"commit": game}, timeout=5)
+        assert status["busy"] is False and status["size"] == size
+        assert not service.agent.busy and service.agent.size() == size
+    finally:
+        call(rig.session, rig.key("agent", "abort"), {"id": game}, timeout=5)
+        rig.release(lease)
+
+
 def test_after_all_that_the_population_still_plays_a_whole_run(rig: Rig) -> None:
     arbiter = rig.pop.arbiter
     result = arbiter.play_run(1, rig.seed + 1)
