@@ -22,8 +22,17 @@ from pathlib import Path
 
 from arbiter.config import ExperimentConfig, as_dict, to_toml
 from arbiter.population import agent_ids
+from protocol.connection import DEFAULT_LEASE_MS
 
 logger = logging.getLogger(__name__)
+
+#: the arbiter and the worlds link to every peer they learn of through the router's gossip
+#: (both sides may start a link: the other end may be an agent, which starts none)
+HUB_ZENOH_CONFIG = (
+    '{scouting: {gossip: {autoconnect_strategy: {peer: {to_router: "always", to_peer: "always"}}}}}'
+)
+#: agents link only to the router themselves, and accept the links the hubs start
+LEAF_ZENOH_CONFIG = '{scouting: {gossip: {autoconnect: {peer: ["router"]}}}}'
 
 
 def free_loopback_port() -> int:
@@ -112,8 +121,13 @@ def up(
         config_file = Path(scratch) / "experiment.toml"
         config_file.write_text(to_toml(as_dict(config)))
         # Peers with a listening endpoint of their own: once they meet through the router,
-        # they talk over direct links (a round trip of about 390 us here against 600 us
-        # through the router).
+        # they talk over direct links (a raw query round trip of 229 us here against 401 us
+        # through the router). Only the arbiter and the worlds link to other peers: agents
+        # never talk to each other, and a full mesh of N agents would carry N^2 links and
+        # their keep-alives (50 agents: 49 games/s meshed, 130 with these links).
+        hub, leaf = Path(scratch) / "hub.json5", Path(scratch) / "leaf.json5"
+        hub.write_text(HUB_ZENOH_CONFIG)
+        leaf.write_text(LEAF_ZENOH_CONFIG)
         common = [
             "--mode",
             "peer",
@@ -121,6 +135,8 @@ def up(
             "tcp/127.0.0.1:0",
             "--connect",
             endpoint,
+            "--lease-ms",
+            str(DEFAULT_LEASE_MS),
             "--prefix",
             prefix,
             "--config",
@@ -132,7 +148,7 @@ def up(
             router = launcher.start("router", ["router", "--listen", endpoint])
             wait_for_port(port, timeout=30, process=router)
             for name in world_names:
-                launcher.start(name, ["world", "--id", name, *common])
+                launcher.start(name, ["world", "--id", name, *common, "--zenoh-config", str(hub)])
             groups = math.ceil(len(names) / per_process)
             for g in range(groups):
                 chunk = names[g * per_process : (g + 1) * per_process]
@@ -147,6 +163,8 @@ def up(
                         "--timeout",
                         str(timeout),
                         *common,
+                        "--zenoh-config",
+                        str(leaf),
                     ],
                 )
             arbiter = launcher.start(
@@ -164,6 +182,8 @@ def up(
                     "--join-timeout",
                     str(join_timeout),
                     *common,
+                    "--zenoh-config",
+                    str(hub),
                 ],
             )
             logger.info(
