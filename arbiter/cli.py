@@ -143,6 +143,11 @@ def _up(args: argparse.Namespace) -> int:
         raise ConfigError(f"--worlds must be at least 1, got {args.worlds}")
     if args.count < 1:
         raise ConfigError(f"--count must be at least 1, got {args.count}")
+    if (args.out / "journal.csv").exists():  # refused here, before any process starts
+        raise ConfigError(
+            f"{args.out} already holds a journal: choose another --out (an interrupted run is "
+            "resumed with imitation arbiter --resume)"
+        )
     logger.info(
         "up: %d agents, %d world(s), %d run(s) of %d games into %s",
         config.agents,

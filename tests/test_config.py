@@ -77,3 +77,21 @@ def test_cli_stops_before_any_work(tmp_path: Path, argv: list[str]) -> None:
     assert done.returncode == 2
     assert "error" in done.stderr.lower()
     assert not out.exists()
+
+
+def test_up_refuses_an_out_folder_that_holds_a_run_before_starting_anything(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "journal.csv").write_text("game,0,1,agent-0,agent-1,0,1,,2\n")
+    done = subprocess.run(
+        [sys.executable, "-m", "arbiter.cli", "up", "--out", str(out), "--games", "10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert "already holds a journal" in done.stderr
+    assert "router" not in done.stderr  # no process was started
+    assert sorted(p.name for p in out.iterdir()) == ["journal.csv"]
