@@ -11,7 +11,7 @@ from tests.helpers import agents_on, quiet_world
 from world.types import ExecutionKey
 
 
-def _play(world, initiator, imitator, number, variant="imitator-learns"):
+def _play(world, initiator, imitator, number, variant="imitator-learns", **options):
     return play_game(
         game=GameId(0, number),
         run_seed=7,
@@ -21,6 +21,7 @@ def _play(world, initiator, imitator, number, variant="imitator-learns"):
         world_id="world-0",
         variant=variant,
         space="cartesian",
+        **options,
     )
 
 
@@ -196,15 +197,11 @@ def test_leases_granted_ahead_give_the_games_that_granting_each_gives() -> None:
                 granted.append(NextLease(lease))
                 return granted[-1]
 
-            record = play_game(
-                game=GameId(0, number),
-                run_seed=7,
-                initiator=a,
-                imitator=b,
-                world=world,
-                world_id="world-0",
-                variant="imitator-learns",
-                space="cartesian",
+            record = _play(
+                world,
+                a,
+                b,
+                number,
                 lease=granted[-1].lease if granted else None,
                 next_game=next_game if ahead else None,
             )
