@@ -23,7 +23,7 @@ import zenoh
 from agents.remote import RemoteAgent
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game
+from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game, world_release
 from arbiter.journal import Journal, RunLog
 from arbiter.measures import WindowRecorder, WindowRow
 from arbiter.membership import Membership
@@ -419,6 +419,11 @@ class DistributedArbiter:
                     bool(schedule.retry) and schedule.retry[0] < ahead.number
                 )
             if retry_first:
+                if ahead is not None and ahead.ahead is not None and ahead.ahead.granted:
+                    # The game played first is granted now, and the world would end the lease
+                    # granted ahead at its first use: release that one, grant it again later.
+                    world_release(world, ahead.ahead.lease.token, GameId(run, ahead.number))
+                    ahead.ahead.granted = False
                 chosen = self._next_game(world_id, pairing, schedule)
             elif self.stop.is_set() or not self._reserve(ahead, schedule):  # type: ignore[arg-type]
                 chosen = None
