@@ -16,7 +16,8 @@ random baseline, so only the games are timed), 1 world with 2 agents (serial gam
 worlds with 8 agents (games at once). ``up``'s time is the arbiter's own time for the run
 (from its journal: the run's games and windows); ``simulate``'s is summary.json's
 ``wall_seconds`` (the run in one process). The serial game cost is then given in units of the
-median round trip; the target is at most 12 round trips per serial game.
+median round trip of each path; the target, at most 12 round trips per serial game, is judged
+against the raw round trip of the path ``up`` uses (peers over direct links).
 """
 
 from __future__ import annotations

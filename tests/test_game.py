@@ -233,6 +233,36 @@ def test_an_expired_lease_is_refused() -> None:
         world.execute(action, space="cartesian", key=_key(), lease=lease.token, performer="a")
 
 
+def test_a_lease_granted_ahead_expires_on_its_own_clock_and_a_revoke_ends_both() -> None:
+    world = quiet_world()
+    clock = [100.0]
+    world.leases._clock = lambda: clock[0]
+    current = new_lease(world_id="world-0", game=GameId(0, 1), agents=("a",), duration=50)
+    ahead = new_lease(world_id="world-0", game=GameId(0, 2), agents=("a",), duration=5)
+    world.grant(current)
+    world.grant(ahead)
+    clock[0] = 105.0  # the lease granted ahead is over; the current one is not
+    assert [lease.game.game for lease, _ in world.leases.in_force()] == [1]
+    action = np.array([world.info().workspace.low, world.info().workspace.high])
+    with pytest.raises(LeaseRefused, match="expired"):
+        world.execute(
+            action,
+            space="cartesian",
+            key=ExecutionKey(7, 2, 0, 0),
+            lease=ahead.token,
+            performer="a",
+        )
+    world.execute(action, space="cartesian", key=_key(), lease=current.token, performer="a")
+    again = new_lease(world_id="world-0", game=GameId(0, 2), agents=("a",), duration=5)
+    world.grant(again)  # its slot is free again
+    world.revoke()
+    assert world.leases.in_force() == []
+    for lease, game in ((current, 1), (again, 2)):
+        with pytest.raises(LeaseRefused):
+            key = ExecutionKey(7, game, 0, 0)
+            world.execute(action, space="cartesian", key=key, lease=lease.token, performer="a")
+
+
 def test_a_game_cut_short_by_an_empty_memory_runs_no_other_updates() -> None:
     world = quiet_world()
     a, b = agents_on(world, ["a", "b"], GameParams(add_probability=1.0))
