@@ -23,7 +23,7 @@ import zenoh
 from agents.remote import RemoteAgent
 from arbiter.baseline import random_baseline_success
 from arbiter.config import ExperimentConfig
-from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game, world_release
+from arbiter.game import GameRecord, GameVoided, NextLease, new_lease, play_game
 from arbiter.journal import Journal, RunLog
 from arbiter.measures import WindowRecorder, WindowRow
 from arbiter.membership import Membership
@@ -69,7 +69,7 @@ class _Drawn:
     #: how many agents the pair was drawn from (the journal keeps it for resuming the draws)
     population: int
     #: its lease, when the game before on this world granted it ahead
-    ahead: NextLease | None = None
+    lease_ahead: NextLease | None = None
 
     @property
     def pair(self) -> tuple[str, str]:
@@ -415,17 +415,14 @@ class DistributedArbiter:
         while True:
             with schedule.changed:
                 # a voided game is played again before the game drawn ahead, as in simulate
-                retry_first = ahead is None or (
-                    bool(schedule.retry) and schedule.retry[0] < ahead.number
+                retry_first = (
+                    ahead is not None and bool(schedule.retry) and schedule.retry[0] < ahead.number
                 )
-            if retry_first:
-                if ahead is not None and ahead.ahead is not None and ahead.ahead.granted:
-                    # The game played first is granted now, and the world would end the lease
-                    # granted ahead at its first use: release that one, grant it again later.
-                    world_release(world, ahead.ahead.lease.token, GameId(run, ahead.number))
-                    ahead.ahead.granted = False
+            if ahead is None or retry_first:
+                if ahead is not None and ahead.lease_ahead is not None:
+                    ahead.lease_ahead.withdraw(world)
                 chosen = self._next_game(world_id, pairing, schedule)
-            elif self.stop.is_set() or not self._reserve(ahead, schedule):  # type: ignore[arg-type]
+            elif self.stop.is_set() or not self._reserve(ahead, schedule):
                 chosen = None
             else:
                 chosen, ahead = ahead, None
@@ -433,7 +430,7 @@ class DistributedArbiter:
                 return
             number, initiator, imitator, population = chosen.fields()
             game = GameId(run, number)
-            granted = chosen.ahead
+            granted = chosen.lease_ahead
             lease = granted.lease if granted is not None and granted.granted else None
 
             def draw_ahead() -> NextLease | None:
@@ -445,7 +442,7 @@ class DistributedArbiter:
                 drawn = self._next_game(world_id, pairing, schedule, wait=False)
                 if drawn is None:
                     return None
-                drawn.ahead = NextLease(
+                drawn.lease_ahead = NextLease(
                     new_lease(
                         world_id=world_id,
                         game=GameId(run, drawn.number),
@@ -454,7 +451,7 @@ class DistributedArbiter:
                     )
                 )
                 ahead = drawn
-                return drawn.ahead
+                return drawn.lease_ahead
 
             with self._games_lock:
                 self._in_flight.add(game)

@@ -41,6 +41,14 @@ class NextLease:
     lease: Lease
     granted: bool = False
 
+    def withdraw(self, world: WorldPort) -> None:
+        """Release the lease if it was granted, so that another game can be played first on
+        ``world`` (whose first use of its own lease would otherwise end this one); the game
+        it is for is granted again when it is played."""
+        if self.granted:
+            world_release(world, self.lease.token, self.lease.game)
+            self.granted = False
+
 
 class GameVoided(Exception):
     """A game that could not be completed; neither participant kept anything of it."""
@@ -154,10 +162,9 @@ def play_game(
                 )
         world_release(world, lease.token, game)
         _granted_ahead(ahead, granting_ahead, game)
-        if ahead is not None and ahead.granted:
+        if ahead is not None:
             # This game is played again first: the next game is granted anew when it comes.
-            world_release(world, ahead.lease.token, game)
-            ahead.granted = False
+            ahead.withdraw(world)
         raise GameVoided(game, f"{type(exc).__name__}: {exc}", cause=exc) from exc
     _granted_ahead(ahead, granting_ahead, game)
     # Decided: the game counts. A participant that misses its commit now has left, and takes

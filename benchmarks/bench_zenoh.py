@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -40,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from arbiter.up import free_loopback_port as free_port  # noqa: E402
+from arbiter.up import wait_for_port  # noqa: E402
 from protocol.connection import Connection  # noqa: E402
 from protocol.lifecycle import stop_on_signals  # noqa: E402
 from protocol.rpc import Service, call  # noqa: E402
@@ -49,18 +49,6 @@ RAW_KEY = f"{PREFIX}/echo/raw"
 SERVICE_BASE = f"{PREFIX}/echo/svc"
 READY_KEY = f"{PREFIX}/alive/echo"
 TARGET_ROUND_TRIPS = 12
-
-
-def wait_listening(port: int, process: subprocess.Popen[bytes], timeout: float = 30) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"the router exited with code {process.returncode}")
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-            if probe.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
 
 
 # -- the echo child -----------------------------------------------------------------------------
@@ -124,7 +112,7 @@ def round_trips(queries: int, mode: str) -> dict[str, list[float]]:
     )
     echo: subprocess.Popen[bytes] | None = None
     try:
-        wait_listening(port, router)
+        wait_for_port(port, timeout=30, process=router)
         echo = subprocess.Popen(
             [
                 python,

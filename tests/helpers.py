@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
 import numpy as np
 
 from agents.agent import Agent
@@ -52,3 +57,14 @@ def centre_action(world: World, offset: float = 0.0) -> np.ndarray:
     mid = (low + high) / 2
     span = (high - low) / 6
     return np.stack([mid - span + [offset, 0, 0], mid + span + [offset, 0, 0]])
+
+
+def deploy_module(name: str) -> ModuleType:
+    """A script of deploy/ loaded by path (deploy/ is a folder of scripts, not a package)."""
+    path = Path(__file__).resolve().parents[1] / "deploy" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module

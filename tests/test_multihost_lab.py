@@ -9,7 +9,6 @@ namespaces this test makes and deletes) and loopback; multicast scouting is off 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import secrets
 import shutil
@@ -17,27 +16,17 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 from tests import netns
+from tests.helpers import deploy_module
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "arbiter.cli"]
 PORT = 7447  # inside the lab's own namespaces: nothing else can hold it
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
-
-
-def deploy_module(name: str) -> ModuleType:
-    """A script of deploy/ loaded by path (deploy/ is a folder of scripts, not a package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "deploy" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 #: run on a lab host: try the observer's config spoilt two ways, then as it is

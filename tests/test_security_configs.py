@@ -6,7 +6,6 @@ router in tests/test_security_lab.py and, across hosts, tests/test_multihost_lab
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 import socket
@@ -22,19 +21,10 @@ import zenoh
 
 from arbiter.population import agent_ids
 from protocol.connection import Connection
+from tests.helpers import deploy_module
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
-
-
-def deploy_module(name: str) -> ModuleType:
-    """A script of deploy/ loaded by path (deploy/ is a folder of scripts, not a package)."""
-    spec = importlib.util.spec_from_file_location(name, DEPLOY / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")

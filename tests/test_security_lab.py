@@ -22,7 +22,6 @@ once, with no reply), it has dealt with every earlier message of that user.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
 import secrets
 import shutil
@@ -35,12 +34,12 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 import pytest
 import zenoh
+from zenoh_fixtures import wait_until
 
 from arbiter.game import new_lease
 from arbiter.up import free_loopback_port as free_port
@@ -49,6 +48,7 @@ from protocol.errors import LeaseRefused, PeerGone
 from protocol.keys import Keys
 from protocol.messages import GameId
 from protocol.rpc import call
+from tests.helpers import deploy_module
 from world.remote import RemoteWorld
 from world.types import ExecutionKey
 
@@ -62,31 +62,10 @@ REFUSED_WITHIN = 3.0
 pytestmark = pytest.mark.timeout(120)
 
 
-def deploy_module(name: str) -> ModuleType:
-    """A script of deploy/ loaded by path (deploy/ is a folder of scripts, not a package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "deploy" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
 def read_config(path: Path) -> dict[str, Any]:
     """A generated config (JSON after ``//`` comment lines) as a dict."""
     lines = [line for line in path.read_text().splitlines() if not line.startswith("//")]
     return dict(json.loads("\n".join(lines)))
-
-
-def wait_until(condition: Callable[[], Any], *, timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() >= deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.02)
 
 
 @dataclass
