@@ -11,19 +11,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
-import numpy as np
 import zenoh
 
-from imitation_games.core.types import FloatArray
+from imitation_games.protocol.agent_steps import SentSteps, StepRequest
 from imitation_games.protocol.errors import GameError, error_from_code
 from imitation_games.protocol.keys import Keys
-from imitation_games.protocol.messages import GameId, GameStart, Performance
-from imitation_games.protocol.wire import (
-    array_field,
-    field,
-    game_id_to_wire,
-    start_to_wire,
-)
+from imitation_games.protocol.messages import GameId
+from imitation_games.protocol.wire import field, game_id_to_wire
 from imitation_games.transport.nearby import Nearby
 from imitation_games.transport.rpc import submit
 
@@ -138,13 +132,7 @@ class StepOutbox:
                     held.fail(GameError(f"{reply.key} answered a request with neither"))
 
 
-def _performance(reply: dict[str, Any]) -> Performance:
-    if reply.get("observation") is None:
-        return Performance(None)
-    return Performance(array_field(reply, "observation", width=3))
-
-
-class HostedAgent:
+class HostedAgent(SentSteps):
     """One agent of a host process, as a lockstep driver plays its games: every step is held
     in ``outbox`` and sent with the other agents' of its host (the ``*_later`` steps of
     :class:`protocol.ports.AgentPort`). ``commit`` is a decided game of the agent's that it
@@ -169,34 +157,11 @@ class HostedAgent:
         ended before it was asked anything)."""
         return self._commit
 
-    def _hold(
-        self, operation: str, body: dict[str, Any], read: Callable[[dict[str, Any]], T]
-    ) -> Held[T]:
+    def send(self, request: StepRequest[T]) -> Held[T]:
+        """Hold ``request`` in the outbox, carrying the commit if one is still due."""
+        body = request.body
         if self._commit is not None:
             body = {**body, "commit": game_id_to_wire(self._commit)}
             self._commit = None
-        item = {"agent": self._id, "op": operation, "body": body}
-        return self._outbox.hold(self.host, item, read)
-
-    def initiate_later(self, start: GameStart) -> Held[Performance]:
-        """Hold initiate."""
-        return self._hold("initiate", {"start": start_to_wire(start)}, _performance)
-
-    def imitate_later(self, start: GameStart, observation: FloatArray) -> Held[Performance]:
-        """Hold imitate."""
-        body = {"start": start_to_wire(start), "observation": np.asarray(observation)}
-        return self._hold("imitate", body, _performance)
-
-    def judge_later(self, game: GameId, observation: FloatArray) -> Held[bool]:
-        """Hold judge."""
-        body = {"id": game_id_to_wire(game), "observation": np.asarray(observation)}
-        return self._hold("judge", body, lambda reply: bool(field(reply, "success", "bool")))
-
-    def conclude_later(self, game: GameId, *, success: bool) -> Held[int]:
-        """Hold conclude; ``wait()`` gives the staged size."""
-        body = {"id": game_id_to_wire(game), "success": success}
-        return self._hold("conclude", body, lambda reply: int(field(reply, "size", "int")))
-
-    def abort_later(self, game: GameId) -> Held[None]:
-        """Hold abort."""
-        return self._hold("abort", {"id": game_id_to_wire(game)}, lambda _reply: None)
+        item = {"agent": self._id, "op": request.operation, "body": body}
+        return self._outbox.hold(self.host, item, request.read)

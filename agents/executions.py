@@ -14,6 +14,7 @@ observations are those of the executions sent one by one.
 
 from __future__ import annotations
 
+import functools
 import queue
 import threading
 from collections.abc import Callable
@@ -29,7 +30,7 @@ from imitation_games.protocol.messages import Lease
 from imitation_games.protocol.wire import array_field, field
 from imitation_games.transport.nearby import Nearby
 from imitation_games.transport.rpc import submit
-from imitation_games.world.remote import RemoteWorlds
+from imitation_games.world.remote import RemoteWorld
 
 _local = threading.local()
 
@@ -209,11 +210,11 @@ class BatchingWorlds:
     def __init__(
         self, session: zenoh.Session, keys: Keys, *, timeout: float, nearby: Nearby | None = None
     ) -> None:
-        self._direct = RemoteWorlds(session, keys, timeout=timeout, nearby=nearby)
+        self._remote = functools.partial(RemoteWorld, session, keys, timeout=timeout, nearby=nearby)
         self._worlds: dict[str, _BatchingWorld] = {}
 
     def __call__(self, world_id: str) -> _BatchingWorld:
         world = self._worlds.get(world_id)
         if world is None:
-            world = self._worlds[world_id] = _BatchingWorld(world_id, self._direct(world_id))
+            world = self._worlds[world_id] = _BatchingWorld(world_id, self._remote(world_id))
         return world

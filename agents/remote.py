@@ -3,24 +3,25 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
 import zenoh
 
 from imitation_games.core.types import FloatArray
+from imitation_games.protocol import agent_steps as steps
+from imitation_games.protocol.agent_steps import SentSteps, StepRequest
 from imitation_games.protocol.errors import BadRequest
 from imitation_games.protocol.keys import Keys
 from imitation_games.protocol.messages import GameId, GameStart, Performance
 from imitation_games.protocol.timeouts import STEP_TIMEOUT
-from imitation_games.protocol.wire import array_field, field, game_id_to_wire, start_to_wire
+from imitation_games.protocol.wire import field, game_id_to_wire
 from imitation_games.transport.rpc import RemoteStep, Sent, submit
 
 T = TypeVar("T")
 
 
-class RemoteAgent:
+class RemoteAgent(SentSteps):
     """The arbiter's proxy of one agent process (implements :class:`protocol.ports.AgentPort`)."""
 
     def __init__(
@@ -52,63 +53,33 @@ class RemoteAgent:
                 self._session, self._keys.agent(self._id, operation), body, timeout=self.timeout
             )
 
-    @staticmethod
-    def _performance(reply: dict[str, Any]) -> Performance:
-        if reply.get("observation") is None:
-            return Performance(None)
-        return Performance(array_field(reply, "observation", width=3))
+    def _step(self, request: StepRequest[T]) -> T:
+        return request.read(self._call(request.operation, request.body))
+
+    def send(self, request: StepRequest[T]) -> RemoteStep[T]:
+        """Query the agent with ``request`` (carrying a deferred commit, if one is due)."""
+        pending = self._submit(request.operation, request.body)
+        return RemoteStep(lambda: request.read(pending.result()))
 
     def initiate(self, start: GameStart) -> Performance:
         """As initiator: perform a category (or add one)."""
-        return self._performance(self._call("initiate", {"start": start_to_wire(start)}))
+        return self._step(steps.initiate(start))
 
     def imitate(self, start: GameStart, observation: FloatArray) -> Performance:
         """As imitator: categorise and perform."""
-        body = {"start": start_to_wire(start), "observation": np.asarray(observation)}
-        return self._performance(self._call("imitate", body))
+        return self._step(steps.imitate(start, observation))
 
     def judge(self, game: GameId, observation: FloatArray) -> bool:
         """As initiator: was the imitation recognised as the category performed?"""
-        body = {"id": game_id_to_wire(game), "observation": np.asarray(observation)}
-        return bool(field(self._call("judge", body), "success", "bool"))
+        return self._step(steps.judge(game, observation))
 
     def conclude(self, game: GameId, *, success: bool) -> int:
         """Stage the outcome's updates; the staged repertoire size."""
-        reply = self._call("conclude", {"id": game_id_to_wire(game), "success": success})
-        return int(field(reply, "size", "int"))
+        return self._step(steps.conclude(game, success=success))
 
     def commit(self, game: GameId) -> None:
         """Keep the staged game."""
-        self._call("commit", {"id": game_id_to_wire(game)})
-
-    def _later(
-        self, operation: str, body: dict[str, Any], read: Callable[[dict[str, Any]], T]
-    ) -> RemoteStep[T]:
-        pending = self._submit(operation, body)
-        return RemoteStep(lambda: read(pending.result()))
-
-    def initiate_later(self, start: GameStart) -> RemoteStep[Performance]:
-        """Start initiate."""
-        return self._later("initiate", {"start": start_to_wire(start)}, self._performance)
-
-    def imitate_later(self, start: GameStart, observation: FloatArray) -> RemoteStep[Performance]:
-        """Start imitate."""
-        body = {"start": start_to_wire(start), "observation": np.asarray(observation)}
-        return self._later("imitate", body, self._performance)
-
-    def judge_later(self, game: GameId, observation: FloatArray) -> RemoteStep[bool]:
-        """Start judge."""
-        body = {"id": game_id_to_wire(game), "observation": np.asarray(observation)}
-        return self._later("judge", body, lambda reply: bool(field(reply, "success", "bool")))
-
-    def conclude_later(self, game: GameId, *, success: bool) -> RemoteStep[int]:
-        """Start conclude; ``wait()`` gives the staged size."""
-        body = {"id": game_id_to_wire(game), "success": success}
-        return self._later("conclude", body, lambda reply: int(field(reply, "size", "int")))
-
-    def abort_later(self, game: GameId) -> RemoteStep[None]:
-        """Start abort."""
-        return self._later("abort", {"id": game_id_to_wire(game)}, lambda _reply: None)
+        self._step(steps.commit(game))
 
     def defer_commit(self, game: GameId) -> None:
         """Commit ``game`` with the next request to this agent instead of a query of its own
@@ -134,7 +105,7 @@ class RemoteAgent:
 
     def abort(self, game: GameId) -> None:
         """Drop the staged game."""
-        self._call("abort", {"id": game_id_to_wire(game)})
+        self._step(steps.abort(game))
 
     def repertoire_actions(self) -> FloatArray:
         """The kept categories' actions."""

@@ -98,29 +98,3 @@ class RemoteWorld:
     def revoke(self) -> None:
         """End whatever lease is active."""
         self._call("revoke", {})
-
-
-class RemoteWorlds:
-    """Remote worlds by id, one proxy each (an agent's way to the world its lease names)."""
-
-    def __init__(
-        self,
-        session: zenoh.Session,
-        keys: Keys,
-        *,
-        timeout: float = STEP_TIMEOUT,
-        nearby: Nearby | None = None,
-    ) -> None:
-        self._session = session
-        self._keys = keys
-        self._timeout = timeout
-        self._nearby = nearby
-        self._worlds: dict[str, RemoteWorld] = {}
-
-    def __call__(self, world_id: str) -> RemoteWorld:
-        world = self._worlds.get(world_id)
-        if world is None:
-            world = self._worlds[world_id] = RemoteWorld(
-                self._session, self._keys, world_id, timeout=self._timeout, nearby=self._nearby
-            )
-        return world
