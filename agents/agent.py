@@ -248,31 +248,7 @@ class Agent:
             game.start.role is Role.INITIATOR and game.judged is None
         )
         if played:
-            if game.start.role is Role.IMITATOR and game.start.variant == "imitator-learns":
-                assert game.category_id is not None and game.observation is not None
-                imitator_feedback(
-                    game.memory,
-                    game.memory.get(game.category_id),
-                    game.body,
-                    game.observation,
-                    success=success,
-                    params=self.params,
-                )
-            elif (
-                game.start.role is Role.IMITATOR
-                and game.start.variant == "initiator-learns"
-                and (self.params.imitator_tally or self.params.imitator_search > 0.0)
-            ):
-                assert game.category_id is not None and game.observation is not None
-                imitator_update(
-                    game.memory,
-                    game.memory.get(game.category_id),
-                    game.body,
-                    game.observation,
-                    game.rng,
-                    success=success,
-                    params=self.params,
-                )
+            self._imitator_update(game, success=success)
             do_other_updates(game.memory, game.body, game.rng, params=self.params)
             if self.params.merge_distance > 0.0:
                 merge_close(
@@ -282,6 +258,37 @@ class Agent:
                 )
         game.concluded = True
         return len(game.memory)
+
+    def _imitator_update(self, game: _Game, *, success: bool) -> None:
+        """The imitator's update of the category it recognised: update-feedback (fig. 5) in
+        the imitator-learns game; in the initiator-learns game only under the population
+        rules (imitator_tally, imitator_search)."""
+        if game.start.role is not Role.IMITATOR:
+            return
+        learns = game.start.variant == "imitator-learns"
+        if not (learns or self.params.imitator_tally or self.params.imitator_search > 0.0):
+            return
+        assert game.category_id is not None and game.observation is not None
+        recognised = game.memory.get(game.category_id)
+        if learns:
+            imitator_feedback(
+                game.memory,
+                recognised,
+                game.body,
+                game.observation,
+                success=success,
+                params=self.params,
+            )
+        else:
+            imitator_update(
+                game.memory,
+                recognised,
+                game.body,
+                game.observation,
+                game.rng,
+                success=success,
+                params=self.params,
+            )
 
     def commit(self, game_id: GameId) -> None:
         """Keep the concluded game's staged memory."""
