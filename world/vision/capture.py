@@ -97,8 +97,8 @@ class SideBySideCamera:
         self._camera = VideoCaptureCamera(source, width=2 * width, height=height, fps=fps)
         self._pending: tuple[float, Image] | None = None
         self._lock = threading.Lock()
-        self.left = _Half(self, 0)
-        self.right = _Half(self, 1)
+        self.left = _Side(self, 0)
+        self.right = _Side(self, 1)
         self._queues: tuple[queue.Queue[tuple[float, Image] | None], ...] = (
             queue.Queue(maxsize=64),
             queue.Queue(maxsize=64),
@@ -117,26 +117,18 @@ class SideBySideCamera:
                 q.get_nowait()
             q.put((stamp, np.ascontiguousarray(part)))
 
-    def close(self) -> None:
-        """Release the device."""
-        self._camera.close()
-
-
-class _Half:
-    def __init__(self, parent: SideBySideCamera, index: int) -> None:
-        self._parent = parent
-        self._index = index
-
-    def read(self) -> tuple[float, Image] | None:
-        q = self._parent._queues[self._index]
+    def read_side(self, index: int) -> tuple[float, Image] | None:
+        """The next frame of half ``index``, stamped; None once the device ends."""
+        q = self._queues[index]
         while q.empty():
-            with self._parent._lock:
+            with self._lock:
                 if q.empty():
-                    self._parent._fill()
+                    self._fill()
         return q.get()
 
     def close(self) -> None:
-        self._parent.close()
+        """Release the device."""
+        self._camera.close()
 
 
 class EmulatedCameras:
@@ -154,8 +146,8 @@ class EmulatedCameras:
             queue.Queue(maxsize=256),
             queue.Queue(maxsize=256),
         )
-        self.left = _Stream(self, 0)
-        self.right = _Stream(self, 1)
+        self.left = _Side(self, 0)
+        self.right = _Side(self, 1)
         self._reader = threading.Thread(target=self._receive, name="emulated-cameras", daemon=True)
         self._reader.start()
 
@@ -182,6 +174,14 @@ class EmulatedCameras:
             for q in self._queues:
                 q.put(None)
 
+    def read_side(self, index: int) -> tuple[float, Image] | None:
+        """The next frame of camera ``index``, stamped; None if none comes within a second
+        or the connection is gone."""
+        try:
+            return self._queues[index].get(timeout=1.0)
+        except queue.Empty:
+            return None
+
     def resume(self) -> None:
         """Ask the emulator to render."""
         self._socket.sendall(b"S")
@@ -207,19 +207,19 @@ class EmulatedCameras:
         self._socket.close()
 
 
-class _Stream:
-    def __init__(self, parent: EmulatedCameras, index: int) -> None:
-        self._parent = parent
+class _Side:
+    """One camera of a pair delivered together (index 0 left, 1 right), read through the
+    pair's source."""
+
+    def __init__(self, source: SideBySideCamera | EmulatedCameras, index: int) -> None:
+        self._source = source
         self._index = index
 
     def read(self) -> tuple[float, Image] | None:
-        try:
-            return self._parent._queues[self._index].get(timeout=1.0)
-        except queue.Empty:
-            return None
+        return self._source.read_side(self._index)
 
     def close(self) -> None:
-        self._parent.close()
+        self._source.close()
 
 
 @dataclass
