@@ -17,15 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from imitation_games.arbiter import journal_format
 from imitation_games.arbiter.game import GameRecord
-from imitation_games.arbiter.journal_format import (
-    HEADER,
-    MAGIC,
-    VERSION,
-    RunLog,
-    fingerprint,
-    record_check,
-)
 from imitation_games.arbiter.measures import WindowRow
 from imitation_games.protocol.messages import GameId
 
@@ -41,7 +34,7 @@ class JournalFile:
     """A journal as read: its header and the runs its records tell of."""
 
     path: Path
-    runs: dict[int, RunLog] = field(default_factory=dict)
+    runs: dict[int, journal_format.RunLog] = field(default_factory=dict)
     #: the run folder's identity (empty for a version-1 journal)
     identity: str = ""
     #: the settings the header records, and whether they match their fingerprint
@@ -87,7 +80,7 @@ def read_checked(path: Path) -> JournalFile:
     lines = text.splitlines()
     if not lines:
         return found
-    if lines[0].startswith(f"{MAGIC},"):
+    if lines[0].startswith(f"{journal_format.MAGIC},"):
         _read_header(found, lines[0])
         _read_records(found, lines[1:])
     else:
@@ -98,14 +91,16 @@ def read_checked(path: Path) -> JournalFile:
 
 def _read_header(found: JournalFile, line: str) -> None:
     row = next(csv.reader([line]))
-    if len(row) != 5 or row[1] != str(VERSION):
-        raise JournalDamaged(f"{found.path} line 1 is not a journal header of version {VERSION}")
+    if len(row) != 5 or row[1] != str(journal_format.VERSION):
+        raise JournalDamaged(
+            f"{found.path} line 1 is not a journal header of version {journal_format.VERSION}"
+        )
     _magic, _version, found.identity, recorded, settings = row
     try:
         found.settings = json.loads(settings)
     except ValueError as exc:
         raise JournalDamaged(f"{found.path} line 1: its settings are not JSON: {exc}") from None
-    if fingerprint(found.settings) != recorded:
+    if journal_format.fingerprint(found.settings) != recorded:
         raise JournalDamaged(
             f"{found.path} line 1: the settings do not match their fingerprint (edited)"
         )
@@ -120,7 +115,7 @@ def _read_records(found: JournalFile, lines: list[str]) -> None:
         if len(fields) < 4:
             raise JournalDamaged(f"{where} is not a journal record")
         body = line[: line.rfind(",")]
-        if record_check(found.identity, body) != fields[-1]:
+        if journal_format.record_check(found.identity, body) != fields[-1]:
             raise JournalDamaged(
                 f"{where} fails its check: it was edited, or comes from another run folder"
             )
@@ -139,7 +134,7 @@ def _read_records(found: JournalFile, lines: list[str]) -> None:
                 if run in found.runs or (previous is not None and not previous.finished):
                     raise JournalDamaged(f"{where}: a record of run {run} out of place")
                 current = run
-            log = found.runs.setdefault(run, RunLog(run))
+            log = found.runs.setdefault(run, journal_format.RunLog(run))
             if log.finished and kind != "part":
                 raise JournalDamaged(f"{where}: a {kind} record after run {run} finished")
             _apply(found, log, kind, values, decided.setdefault(run, set()), where)
@@ -165,7 +160,12 @@ def _game_record(run: int, fields: list[str]) -> tuple[GameRecord, int]:
 
 
 def _apply(
-    found: JournalFile, log: RunLog, kind: str, v: list[str], decided: set[int], where: str
+    found: JournalFile,
+    log: journal_format.RunLog,
+    kind: str,
+    v: list[str],
+    decided: set[int],
+    where: str,
 ) -> None:
     run = log.run
     if kind == "game":
@@ -203,11 +203,11 @@ def _apply(
 def _read_legacy(found: JournalFile, lines: list[str]) -> None:
     """A version-1 journal, read as before: no check, no sequence."""
     for number, row in enumerate(csv.reader(lines), start=1):
-        if number == 1 and tuple(row) == HEADER:
+        if number == 1 and tuple(row) == journal_format.HEADER:
             continue
         try:
             kind, run = row[0], int(row[1])
-            log = found.runs.setdefault(run, RunLog(run))
+            log = found.runs.setdefault(run, journal_format.RunLog(run))
             if kind == "game":
                 record, draws = _game_record(run, row[2:])
                 log.games.append(record)

@@ -8,7 +8,10 @@ entry point (``imitation_games.__main__``) adds this command to app's.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from imitation_games.app.commands import Commands
 from imitation_games.app.options import endpoint, key_prefix, seconds, seconds_or_zero
@@ -16,6 +19,9 @@ from imitation_games.core.types import ACTION_SPACES
 from imitation_games.protocol.keys import DEFAULT_PREFIX, check_name
 from imitation_games.protocol.messages import VARIANTS
 from imitation_games.transport.connection import DEFAULT_ENDPOINT
+
+if TYPE_CHECKING:
+    from imitation_games.testing.report import Report
 
 DESCRIPTION = """\
 Drive one participant on a running router through every operation of the wire contract
@@ -110,26 +116,20 @@ def run(args: argparse.Namespace) -> int:
 
     name = check_name(args.id, f"{args.kind} id")
     config = Path(args.zenoh_config) if args.zenoh_config else None
-    if args.kind == "agent":
-        report = check_agent(
-            args.connect,
-            name,
-            prefix=args.prefix,
-            timeout=args.timeout,
-            space=args.space,
-            variant=args.variant,
-            zenoh_config=config,
-            wait=args.wait,
-        )
-    else:
-        report = check_world(
-            args.connect,
-            name,
-            prefix=args.prefix,
-            timeout=args.timeout,
-            space=args.space,
-            zenoh_config=config,
-            wait=args.wait,
-        )
+    # The same connection and options either way; only the agent's game has a variant.
+    check: Callable[..., Report] = (
+        functools.partial(check_agent, variant=args.variant)
+        if args.kind == "agent"
+        else check_world
+    )
+    report = check(
+        args.connect,
+        name,
+        prefix=args.prefix,
+        timeout=args.timeout,
+        space=args.space,
+        zenoh_config=config,
+        wait=args.wait,
+    )
     sys.stdout.write((report.dumps() if args.json else report.text()) + "\n")
     return 0 if report.passed else 1
