@@ -61,15 +61,19 @@ def start_up(
     )
 
 
-def wait_for_journal(
-    up: subprocess.Popen[str], out: Path, count: int, *, log: Path, within: float
-) -> None:
-    """Wait until the journal in ``out`` holds ``count`` decided games; fail (with the end of
-    ``log``) if ``up`` ends first or ``within`` s pass."""
-    deadline = time.monotonic() + within
-    while journal_games(out) < count:
+def start_up_until(
+    folder: Path, out: Path, *argv: str, decided: int, within: float, stdout: str | None = None
+) -> subprocess.Popen[str]:
+    """``imitation up ARGV --out OUT`` started as :func:`start_up` does (stderr to
+    ``folder/up.log``, stdout to ``folder/stdout`` or nowhere), returned once the journal in
+    ``out`` holds ``decided`` games; fails, with the end of the log, if up ends first or
+    ``within`` s pass."""
+    up = start_up(folder, *argv, "--out", str(out), out=stdout)
+    log, deadline = folder / "up.log", time.monotonic() + within
+    while journal_games(out) < decided:
         assert up.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
         time.sleep(0.05)
+    return up
 
 
 def stop_processes(

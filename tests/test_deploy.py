@@ -136,7 +136,6 @@ def test_the_guide_says_what_the_generated_commands_say(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 @needs_openssl
 def test_the_generated_commands_run_an_experiment_on_loopback(tmp_path: Path) -> None:
     """COMMANDS.txt run line by line as written, in the lab folder, with the venv on the PATH

@@ -50,7 +50,6 @@ def _finish(population: Population) -> list[dict]:
     return games
 
 
-@pytest.mark.timeout(300)
 def test_the_run_survives_the_router_being_killed_and_restarted(population) -> None:
     _playing(population)
     population.signal("router", signal.SIGKILL)
@@ -60,7 +59,6 @@ def test_the_run_survives_the_router_being_killed_and_restarted(population) -> N
     assert "agent-rejoined" in population.log("arbiter")
 
 
-@pytest.mark.timeout(300)
 def test_games_resume_when_a_killed_world_comes_back(population) -> None:
     _playing(population)
     population.signal("world-0", signal.SIGKILL)
@@ -70,7 +68,6 @@ def test_games_resume_when_a_killed_world_comes_back(population) -> None:
     assert "world-left" in population.log("arbiter")
 
 
-@pytest.mark.timeout(300)
 def test_a_hung_agent_is_treated_as_gone_and_rejoins_when_it_wakes(population) -> None:
     _playing(population, {"agents-a": AGENTS[:2], "agents-b": AGENTS[2:]})
     population.signal("agents-b", signal.SIGSTOP)

@@ -20,11 +20,13 @@ import pytest
 
 from imitation_games.app.launch import ChildFailedAtStart, Launcher
 from imitation_games.arbiter.journal_check import read_checked
-from tests.processes import Population, journal_games, run_command, start_up, wait_for_journal
+from tests.processes import Population, journal_games, run_command, start_up, start_up_until
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ["--baseline-games", "10"]
 GAMES, SEED = 400, 5
+#: the experiment the interrupted runs and the reference share
+RUN = ("--games", str(GAMES), "--seed", str(SEED), *SMALL)
 
 
 _run = functools.partial(run_command, timeout=240)
@@ -32,8 +34,7 @@ _run = functools.partial(run_command, timeout=240)
 
 def _interrupted(tmp: Path, out: Path, *, at: int) -> None:
     """An ``up`` run of GAMES games stopped with Ctrl-C after ``at`` games."""
-    up = start_up(tmp, "--games", str(GAMES), "--seed", str(SEED), *SMALL, "--out", str(out))
-    wait_for_journal(up, out, at, log=tmp / "up.log", within=180)
+    up = start_up_until(tmp, out, *RUN, decided=at, within=180)
     os.killpg(up.pid, signal.SIGINT)
     assert up.wait(timeout=90) == 130, (tmp / "up.log").read_text()[-3000:]
 
@@ -42,9 +43,7 @@ def _interrupted(tmp: Path, out: Path, *, at: int) -> None:
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """What ``simulate`` writes for the same experiment."""
     tmp = tmp_path_factory.mktemp("simulate")
-    done = _run(
-        "simulate", "--games", str(GAMES), "--seed", str(SEED), *SMALL, "--out", "ref", cwd=tmp
-    )
+    done = _run("simulate", *RUN, "--out", "ref", cwd=tmp)
     assert done.returncode == 0, done.stderr[-2000:]
     return tmp / "ref"
 
@@ -96,7 +95,6 @@ def test_a_journal_cut_mid_line_resumes_as_simulate(tmp_path: Path, reference: P
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_a_journal_with_a_duplicated_line_is_refused_and_nothing_changes(
     tmp_path: Path,
 ) -> None:
@@ -133,10 +131,7 @@ def test_a_full_disk_stops_up_in_one_line_and_the_moved_folder_resumes_as_simula
 ) -> None:
     with _tmpfs(tmp_path / "disk", 64) as disk:
         out = disk / "run"
-        up = start_up(
-            tmp_path, "--games", str(GAMES), "--seed", str(SEED), *SMALL, "--out", str(out)
-        )
-        wait_for_journal(up, out, 120, log=tmp_path / "up.log", within=180)
+        up = start_up_until(tmp_path, out, *RUN, decided=120, within=180)
         with (disk / "filler").open("wb") as filler, contextlib.suppress(OSError):
             while True:  # another program fills the disk
                 filler.write(b"\0" * 2**20)
@@ -204,8 +199,9 @@ def test_an_agent_back_with_less_than_it_committed_makes_the_run_not_faithful(
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "run"
-    up = start_up(tmp_path, "--games", "400", "--agents", "4", *SMALL, "--out", str(out))
-    wait_for_journal(up, out, 120, log=tmp_path / "up.log", within=180)
+    up = start_up_until(
+        tmp_path, out, "--games", "400", "--agents", "4", *SMALL, decided=120, within=180
+    )
     # Every agent host at once, so that no game can be played before one of them is back and
     # settled (killing one host raced the run's end: the others could finish the run before it
     # rejoined). Stopped first, so that none writes its memory between the unlink and the kill.

@@ -147,34 +147,39 @@ def _each_game_once(up: Any, games: int) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(120)
-def test_an_agent_process_killed_mid_run_is_restarted_and_the_run_completes(
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize(
+    ("layout", "words", "rejoin", "process"),
+    [
+        # a process per agent: agent-1's process dies alone
+        (("--agents", "3", "--count", "1"), (b"agent", b"agent-1"), (), "agents-1"),
+        # up --colocate: the arms and the agents of one process die together; the batch
+        # under way is voided and its agents rejoin from their memory files
+        (
+            ("--agents", "4", "--worlds", "2", "--colocate"),
+            (b"--agent",),
+            ("agent-0", "agent-3"),
+            "worlds-0",
+        ),
+    ],
+    ids=["agent-process", "colocated-world-process"],
+)
+def test_a_process_killed_mid_run_is_restarted_and_the_run_completes(
     tmp_path: Path,
+    layout: tuple[str, ...],
+    words: tuple[bytes, ...],
+    rejoin: tuple[str, ...],
+    process: str,
 ) -> None:
+    """up restarts the killed process once (of its three restarts) and says so, and the run
+    completes with every game once."""
     games = 600
-    run = ("--agents", "3", "--games", str(games), "--baseline-games", "20", "--seed", "4")
-    up = matrix.start_up(tmp_path, argv=(*run, "--count", "1"))  # a process per agent
-    victim, restarted = _kill_mid_run(up, b"agent", b"agent-1", games=50)
-    assert restarted["process"] == "agents-1" and restarted["exit"] == -9
+    up = matrix.start_up(tmp_path, argv=(*layout, "--games", str(games), "--baseline-games", "20"))
+    victim, restarted = _kill_mid_run(up, *words, games=100, rejoin=rejoin)
+    assert restarted["process"] == process and restarted["exit"] == -9
     assert restarted["restart"] == 1 and restarted["of"] == 3
     log = up.text()
-    assert f"agents-1 (pid {victim}) was killed by SIGKILL; restarted as pid" in log, log[-3000:]
-    _each_game_once(up, games)
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(150)
-def test_a_killed_world_process_with_its_agents_is_restarted_and_the_run_completes(
-    tmp_path: Path,
-) -> None:
-    """up --colocate: the arms and the agents of one process die together; the batch under
-    way is voided, up restarts the process, its agents rejoin from their memory files, and
-    the run completes with every game once."""
-    games = 600
-    run = ("--agents", "4", "--worlds", "2", "--games", str(games), "--baseline-games", "20")
-    up = matrix.start_up(tmp_path, argv=(*run, "--colocate"))
-    _victim, restarted = _kill_mid_run(up, b"--agent", games=100, rejoin=("agent-0", "agent-3"))
-    assert restarted["process"] == "worlds-0" and restarted["exit"] == -9
+    assert f"{process} (pid {victim}) was killed by SIGKILL; restarted as pid" in log, log[-3000:]
     _each_game_once(up, games)
 
 

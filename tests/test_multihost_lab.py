@@ -26,7 +26,7 @@ from tests.processes import CLI
 ROOT = Path(__file__).resolve().parents[1]
 PORT = 7447  # inside the lab's own namespaces: nothing else can hold it
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = pytest.mark.slow
 
 
 #: run on a lab host: try the observer's config spoilt two ways, then as it is

@@ -19,7 +19,7 @@ from imitation_games.agents.persistence import load_memory, save_memory
 from imitation_games.app.config import ConfigError
 from imitation_games.app.folders import claim_output_folder, new_run_folder
 from imitation_games.protocol.messages import GameId
-from tests.processes import journal_games, run_command, start_up, wait_for_journal
+from tests.processes import journal_games, run_command, start_up_until
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ["--baseline-games", "10"]
@@ -170,13 +170,11 @@ def test_a_memory_file_keeps_a_concluded_game_until_it_is_settled(tmp_path: Path
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_up_interrupted_then_resumed_equals_simulate(tmp_path: Path) -> None:
     games, seed = 800, 9
     out, reference = tmp_path / "up", tmp_path / "simulate"
-    run = ("--games", str(games), "--seed", str(seed), *SMALL, "--out", str(out))
-    up = start_up(tmp_path, *run, out="up.out")
-    wait_for_journal(up, out, 300, log=tmp_path / "up.log", within=120)
+    run = ("--games", str(games), "--seed", str(seed), *SMALL)
+    up = start_up_until(tmp_path, out, *run, decided=300, within=120, stdout="up.out")
     os.killpg(up.pid, signal.SIGINT)  # Ctrl-C at the terminal reaches the whole group
     assert up.wait(timeout=60) == 130
     # the resume hint that works ends up's summary; nothing says arbiter --resume
@@ -213,8 +211,9 @@ def test_a_killed_arbiter_under_up_leaves_the_folder_rebuilt_from_its_journal(
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "up"
-    up = start_up(tmp_path, "--games", "5000", *SMALL, "--out", str(out), out="up.out")
-    wait_for_journal(up, out, 300, log=tmp_path / "up.log", within=120)
+    up = start_up_until(
+        tmp_path, out, "--games", "5000", *SMALL, decided=300, within=120, stdout="up.out"
+    )
     arbiter = next(
         int(pid)
         for pid in os.listdir("/proc")

@@ -309,7 +309,6 @@ def test_a_scheduler_and_two_worker_processes_give_the_same_table(
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_ctrl_c_halfway_then_resume_gives_each_run_once_and_the_same_table(
     reference: Path, tmp_path: Path
 ) -> None:
@@ -365,24 +364,22 @@ def test_plot_draws_each_axis_and_the_heatmap(reference: Path, tmp_path: Path) -
     assert all(p.stat().st_size > 10_000 for p in out.iterdir())
 
 
-def test_a_tls_scheduler_without_certificates_is_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    ("scheduler", "expected"),
+    [
+        ("tls://127.0.0.1:8786", "speaks TLS: give --tls-ca-file"),
+        pytest.param(
+            "tcp://127.0.0.1:9",
+            "imitation sweep: configuration error: cannot reach the scheduler",
+            marks=pytest.mark.slow,
+        ),
+    ],
+    ids=["tls-without-certificates", "unreachable"],
+)
+def test_a_scheduler_that_cannot_be_used_is_refused_before_the_folder_is_made(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], scheduler: str, expected: str
 ) -> None:
     out = tmp_path / "out"
-    err = _refused(
-        capsys, "sweep", *AXIS_FLAGS, "--scheduler", "tls://127.0.0.1:8786", "--out", str(out)
-    )
-    assert err.count("\n") == 1 and "speaks TLS: give --tls-ca-file" in err
+    err = _refused(capsys, "sweep", *AXIS_FLAGS, "--scheduler", scheduler, "--out", str(out))
+    assert err.count("\n") == 1 and expected in err
     assert not out.exists()
-
-
-@pytest.mark.slow
-def test_an_unreachable_scheduler_is_refused_before_the_folder_is_made(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    out = tmp_path / "out"
-    err = _refused(
-        capsys, "sweep", *AXIS_FLAGS, "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)
-    )
-    assert err.startswith("imitation sweep: configuration error: cannot reach the scheduler")
-    assert err.count("\n") == 1 and not out.exists()

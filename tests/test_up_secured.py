@@ -80,7 +80,6 @@ def _attacks(session: zenoh.Session, keys: Keys) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_an_outsider_cannot_touch_a_running_up(tmp_path: Path) -> None:
     # the experiment, the same under up and simulate
     experiment = ["--games", "1200", "--seed", "21", "--baseline-games", "10"]
