@@ -20,6 +20,7 @@ from imitation_games.agents.persistence import (
     load_memory,
     save_memory,
 )
+from imitation_games.core.types import action_shape
 from imitation_games.protocol.codec import encode
 from tests.processes import CLI
 
@@ -120,6 +121,45 @@ def test_the_agent_command_refuses_a_bad_file_in_one_line(tmp_path: Path, case: 
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "agent-0.msgpack" in done.stderr
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["agent", "--id", "agent-0"], ["world", "--id", "world-0", "--agent", "agent-0"]],
+    ids=["agent", "world --agent"],
+)
+def test_a_trajectory_memory_is_checked_against_the_experiments_via_points(
+    tmp_path: Path, command: list[str]
+) -> None:
+    """Both commands that serve agents check a memory file's actions against the experiment's
+    via points (world --agent once checked every file against one target: a colocated
+    trajectory run could not resume)."""
+    shape = action_shape("cartesian", targets=3)
+    memory = CategoryMemory(
+        [ActionCategory(id=0, action=np.full(shape, 0.1), observation=OBSERVATION, usage=1)],
+        next_id=1,
+    )
+    save_memory(tmp_path / "agent-0.msgpack", agent_id="agent-0", run=0, memory=memory)
+
+    def served(*options: str) -> subprocess.CompletedProcess[str]:
+        argv = [
+            *CLI,
+            *command,
+            "--memory-dir",
+            str(tmp_path),
+            *options,
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ]
+        return subprocess.run(
+            argv, cwd=ROOT, capture_output=True, text=True, timeout=60, check=False
+        )
+
+    refused = served()
+    assert refused.returncode == 2 and "have shape (4, 3)" in refused.stderr, refused.stderr
+    # accepted: the command goes on to join the network, where nobody listens
+    accepted = served("--via-points", "3")
+    assert accepted.returncode == 1 and "cannot join the Zenoh network" in accepted.stderr
 
 
 _numbers = st.one_of(

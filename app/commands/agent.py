@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from imitation_games.app.commands import Commands
-from imitation_games.app.config import ConfigError
+from imitation_games.app.config import ConfigError, ExperimentConfig
 from imitation_games.app.options import (
     add_config_options,
     add_connection_options,
@@ -18,7 +18,6 @@ from imitation_games.app.options import (
     connection_from_args,
     experiment_from_args,
 )
-from imitation_games.core.types import ActionSpace
 
 
 def add(commands: Commands, common: list[argparse.ArgumentParser]) -> None:
@@ -104,13 +103,7 @@ def run(args: argparse.Namespace) -> int:
     config = experiment_from_args(args)
     population = args.population if args.population is not None else config.agents
     ids = agent_ids_from_args(args, population=population)
-    check_memory_files(
-        ids,
-        memory_dir=args.memory_dir,
-        memory_file=args.memory,
-        space=config.action_space,
-        targets=config.game.via_points,
-    )
+    check_memory_files(ids, config=config, memory_dir=args.memory_dir, memory_file=args.memory)
     return run_agents(
         connection_from_args(args),
         agent_ids=ids,
@@ -125,14 +118,14 @@ def run(args: argparse.Namespace) -> int:
 def check_memory_files(
     agent_ids: list[str],
     *,
+    config: ExperimentConfig,
     memory_dir: Path | None,
     memory_file: Path | None,
-    space: ActionSpace,
-    targets: int = 1,
 ) -> None:
     """Before anything starts: the memory folder or file can be written, and every memory
-    file already there is a valid memory of its agent in this experiment's action space (a
-    bad file is refused and left as it is). ConfigError in one line otherwise."""
+    file already there is a valid memory of its agent with the actions of ``config`` (its
+    action space and via points; a bad file is refused and left as it is). ConfigError in
+    one line otherwise."""
     from imitation_games.agents.persistence import MemoryFileError, load_memory
     from imitation_games.agents.serve import memory_path
     from imitation_games.app.folders import check_writable
@@ -161,7 +154,9 @@ def check_memory_files(
         if path is not None and path.exists():
             try:
                 load_memory(
-                    path, agent_id=agent_id, action_shape=action_shape(space, targets=targets)
+                    path,
+                    agent_id=agent_id,
+                    action_shape=action_shape(config.action_space, targets=config.game.via_points),
                 )
             except MemoryFileError as exc:
                 raise ConfigError(str(exc)) from None

@@ -81,9 +81,7 @@ def run(args: argparse.Namespace) -> int:
         if config.world == "hardware":
             raise ConfigError("agents are hosted beside simulated arms only (--agent)")
         check_names(args.agent, "--agent", unique="an agent")
-        check_memory_files(
-            args.agent, memory_dir=args.memory_dir, memory_file=None, space=config.action_space
-        )
+        check_memory_files(args.agent, config=config, memory_dir=args.memory_dir, memory_file=None)
         agents_connection = connection
         if args.agents_zenoh_config is not None:
             agents_connection = dataclasses.replace(
