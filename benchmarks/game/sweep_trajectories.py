@@ -67,7 +67,7 @@ class ArmClock:
     ) -> FloatArray:
         observation = self.backend.observe(action, space=space, rng=rng)
         joints = self.backend.joints_of(action, space=space)
-        geometry, floor = self.backend.geometry, 1.0 / self.backend.frame_rate
+        geometry, floor = self.backend.geometry, 1.0 / self.backend.info.frame_rate
         if self.where is not None:
             self.approach += move_duration(self.where, joints[0], geometry=geometry)
         self.observed += sum(

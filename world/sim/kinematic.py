@@ -143,21 +143,10 @@ class KinematicBackend:
         """What this world tells about itself."""
         return self._info
 
-    # Read-only, so that they cannot drift from ``info`` after construction.
     @property
     def geometry(self) -> ArmGeometry:
-        """The arm's dimensions, limits and speeds."""
+        """The arm's dimensions, limits and speeds (read-only: the info is made from it)."""
         return self._geometry
-
-    @property
-    def noise(self) -> NoiseModel:
-        """The observation noise model."""
-        return self._noise
-
-    @property
-    def frame_rate(self) -> float:
-        """Frames per second of the head."""
-        return self._frame_rate
 
     def joints_of(self, action: FloatArray, *, space: ActionSpace) -> FloatArray:
         """The joint vectors ``(K + 1, 6)`` (start, targets) of a valid, reachable ``action``.
