@@ -36,14 +36,10 @@ from imitation_games.core.seeding import run_seeds
 
 @dataclass
 class Tally:
-    """Counts over the second half of a run (the first half is the start-up)."""
+    """Counts over the second half of a run (the first half is the start-up): ``counts`` of
+    the games, successes and categories added, removed, shifted and only re-observed."""
 
-    games: int = 0
-    successes: int = 0
-    added: int = 0
-    removed: int = 0
-    shifted: int = 0
-    reobserved: int = 0
+    counts: Counter[str] = field(default_factory=Counter)
     removed_usage: list[int] = field(default_factory=list)
     removed_ratio: list[float] = field(default_factory=list)
     lifetimes: list[int] = field(default_factory=list)
@@ -66,15 +62,15 @@ def _diff(
         if cid not in old:
             born[cid] = game
             if counting:
-                tally.added += 1
+                tally.counts["added"] += 1
         elif counting and category.observation is not old[cid].observation:
             if np.array_equal(category.action, old[cid].action):
-                tally.reobserved += 1
+                tally.counts["reobserved"] += 1
             else:
-                tally.shifted += 1
+                tally.counts["shifted"] += 1
     for cid, category in old.items():
         if cid not in new and counting:
-            tally.removed += 1
+            tally.counts["removed"] += 1
             tally.removed_usage.append(category.usage)
             tally.removed_ratio.append(category.success_ratio)
             tally.lifetimes.append(game - born.get(cid, 0))
@@ -108,8 +104,8 @@ def diagnose(agents: int, games: int, run: int, seed: int, game_options: dict[st
             _diff(kept[name], agent.memory, tally, born[name], number, counting)
             kept[name] = agent.memory
         if counting:
-            tally.games += 1
-            tally.successes += record.success
+            tally.counts["games"] += 1
+            tally.counts["successes"] += record.success
             tally.sizes.append(sizes_before[record.initiator])
             tally.by_imitator_size[min(sizes_before[record.imitator], 10)].append(record.success)
             tally.by_initiator_size[min(sizes_before[record.initiator], 10)].append(record.success)
@@ -148,7 +144,11 @@ def main() -> None:
     print(header)
     for n in args.agents:
         tallies = [diagnose(n, args.games, r, args.seed, options) for r in range(args.runs)]
-        per = 1000.0 / (sum(t.games for t in tallies) * n)  # per agent per 1000 games
+        total: Counter[str] = sum((t.counts for t in tallies), Counter())
+        per = 1000.0 / (total["games"] * n)  # per agent per 1000 games
+        rates = " ".join(
+            f"{total[k] * per:.1f}" for k in ("added", "removed", "shifted", "reobserved")
+        )
         merged: dict[int, list[int]] = defaultdict(list)
         for t in tallies:
             for size, outcomes in t.by_imitator_size.items():
@@ -157,12 +157,8 @@ def main() -> None:
             f"{_mean([float(x) for x in merged[s]]):.2f}({len(merged[s])})" for s in (1, 2, 3, 4)
         )
         print(
-            f"{n} {sum(t.successes for t in tallies) / sum(t.games for t in tallies):.3f} "
-            f"{_mean([float(s) for t in tallies for s in t.sizes]):.1f} "
-            f"{sum(t.added for t in tallies) * per:.1f} "
-            f"{sum(t.removed for t in tallies) * per:.1f} "
-            f"{sum(t.shifted for t in tallies) * per:.1f} "
-            f"{sum(t.reobserved for t in tallies) * per:.1f} "
+            f"{n} {total['successes'] / total['games']:.3f} "
+            f"{_mean([float(s) for t in tallies for s in t.sizes]):.1f} {rates} "
             f"{_mean([float(u) for t in tallies for u in t.removed_usage]):.1f} "
             f"{_mean([r for t in tallies for r in t.removed_ratio]):.2f} "
             f"{_mean([float(x) for t in tallies for x in t.lifetimes]):.0f} {by_size}"
