@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from imitation_games.agents.agent import Agent
 from imitation_games.app.config import ExperimentConfig
 from imitation_games.arbiter.game import GameRecord
-from imitation_games.arbiter.run import RunResult, play_run
+from imitation_games.arbiter.run import RunResult, play_local_run
 from imitation_games.world.world import Backend, World
 
 
@@ -108,7 +108,7 @@ class LocalPopulation:
     ) -> RunResult:
         """Play run ``run`` of ``config``'s plan with these agents on this world (whatever
         backend the world has now: a benchmark may have wrapped it)."""
-        return play_run(
+        return play_local_run(
             plan=config.plan,
             run=run,
             run_seed=run_seed,

@@ -7,7 +7,7 @@ Ctrl-C, SIGTERM or SIGHUP stops every process it started.
 
 :func:`up` reads in four steps: take the folder's writer lock and verify what a resume
 continues (:mod:`app.resume_check`) before any process starts; plan the population
-(:class:`Population`: names, credentials, each process's options); start and supervise it
+(:class:`UpProcesses`: names, credentials, each process's options); start and supervise it
 (:func:`_run`); and finish the folder from the journal (:func:`finish_folder`).
 """
 
@@ -60,7 +60,7 @@ EXIT_CHILD_FAILED = 5
 
 
 @dataclass(kw_only=True)
-class Population:
+class UpProcesses:
     """What ``up`` starts for one run: every process's name and options."""
 
     config: ExperimentConfig
@@ -85,7 +85,7 @@ class Population:
     @classmethod
     def plan(
         cls, config: ExperimentConfig, launch: LaunchSettings, *, out: Path, scratch: Path
-    ) -> Population:
+    ) -> UpProcesses:
         """Name the processes, write the experiment file and the credentials (or, with
         ``insecure``, the open links) into ``scratch``."""
         port = free_loopback_port()
@@ -231,7 +231,7 @@ def up(
         sweep_stale(SCRATCH_PREFIX)
         with tempfile.TemporaryDirectory(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-") as scratch:
             # refused (a symlink at the observer file, say) before the folder gets a file
-            population = Population.plan(config, launch, out=out, scratch=Path(scratch))
+            population = UpProcesses.plan(config, launch, out=out, scratch=Path(scratch))
             launcher = Launcher(restarts=launch.restarts)
             launcher.catch_stop_signals()
             try:
@@ -254,7 +254,7 @@ def up(
 
 def _run(
     launcher: Launcher,
-    population: Population,
+    population: UpProcesses,
     *,
     lock: RunLock,
     resume: bool,
@@ -301,7 +301,7 @@ def _run(
 
 def _start(
     launcher: Launcher,
-    population: Population,
+    population: UpProcesses,
     *,
     lock: RunLock,
     resume: bool,
@@ -484,4 +484,4 @@ def _journal_part(out: Path, found: JournalFile, *, wall_seconds: float) -> None
         journal.close()
 
 
-__all__ = ["EXIT_CHILD_FAILED", "Population", "finish_folder", "up"]
+__all__ = ["EXIT_CHILD_FAILED", "UpProcesses", "finish_folder", "up"]

@@ -14,10 +14,10 @@ from imitation_games.arbiter.plan import RunPlan
 from imitation_games.arbiter.schedule import RunResult, RunScheduler
 from imitation_games.protocol.ports import AgentPort, WorldPort
 
-__all__ = ["RunResult", "play_run"]
+__all__ = ["RunResult", "play_local_run"]
 
 
-def play_run(
+def play_local_run(
     *,
     plan: RunPlan,
     run: int,

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from imitation_games.app.up import free_loopback_port, wait_for_port
+from imitation_games.app.net import free_loopback_port, wait_for_port
 from imitation_games.transport.connection import Connection
 from tests.processes import stop_processes
 

@@ -11,15 +11,15 @@ import pytest
 
 from imitation_games.app.config import ConfigError, resolve
 from imitation_games.app.launch_settings import LaunchSettings
-from imitation_games.app.up import Population
+from imitation_games.app.up import UpProcesses
 
 
-def _plan(tmp_path: Path, outside: tuple[str, ...], *, insecure: bool = True) -> Population:
+def _plan(tmp_path: Path, outside: tuple[str, ...], *, insecure: bool = True) -> UpProcesses:
     config = resolve(overrides={"agents": 4, "games": 100})
     launch = LaunchSettings(count=2, insecure=insecure, outside_agents=outside)
     scratch = tmp_path / "scratch"
     scratch.mkdir(exist_ok=True)
-    return Population.plan(config, launch, out=tmp_path / "out", scratch=scratch)
+    return UpProcesses.plan(config, launch, out=tmp_path / "out", scratch=scratch)
 
 
 def test_outside_agents_replace_ups_last_agents_and_the_arbiter_names_them(tmp_path: Path) -> None:

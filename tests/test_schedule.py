@@ -16,7 +16,7 @@ from imitation_games.app.config import resolve
 from imitation_games.app.population import agent_ids
 from imitation_games.arbiter.game import GameRecord
 from imitation_games.arbiter.pairing import Pairing
-from imitation_games.arbiter.run import play_run
+from imitation_games.arbiter.run import play_local_run
 from imitation_games.arbiter.schedule import (
     AHEAD_PER_ARM,
     MAX_VOIDS_IN_A_ROW,
@@ -165,7 +165,7 @@ def _play(config: Any, agents: list[Agent], worlds: dict[str, World], **options:
 def test_one_world_plays_every_game_in_order_with_pairs_drawn_in_game_order() -> None:
     config = _config(agents=4, games=250, window=100)
     agents, worlds = _population(config)
-    result = play_run(
+    result = play_local_run(
         plan=config.plan,
         run=0,
         run_seed=_seed(SEED),

@@ -204,18 +204,18 @@ def test_a_failing_run_counts_as_failed_the_others_finish_and_resume_runs_it(
 
     spec = make_spec(axes={"agents": [2, 3]}, games=100, baseline_games=10)
     folder = start(tmp_path / "s", spec)
-    real = execute.play_run
+    real = execute.play_sweep_run
 
     def fails_once(name: str, *args: object, **kwargs: object) -> object:
         if name == "c1-r0":
             raise RuntimeError("a broken worker")
         return real(name, *args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(execute, "play_run", fails_once)
+    monkeypatch.setattr(execute, "play_sweep_run", fails_once)
     outcome = run_sweep(spec, folder, cluster=IN_PROCESS, retries=0)
     assert outcome.ran == ["c0-r0"] and outcome.failed == ["c1-r0"] and not outcome.complete
     assert list(outcome.table["run"]) == ["c0-r0"] and not (folder / "c1-r0").exists()
-    monkeypatch.setattr(execute, "play_run", real)
+    monkeypatch.setattr(execute, "play_sweep_run", real)
     resumed = run_sweep(spec, folder, cluster=IN_PROCESS)
     assert resumed.ran == ["c1-r0"] and resumed.complete
 

@@ -1,8 +1,8 @@
 """Run a sweep's missing runs on a Dask cluster and keep its folder's tables current.
 
-Each run is one Dask future (:func:`imitation_games.app.sweep.run.play_run`); the client writes
-each run's subfolder as its future completes, so a sweep stopped at any point (Ctrl-C, a lost
-client) keeps every run finished so far, and ``--resume`` submits only the others. Failures:
+Each run is one Dask future (:func:`imitation_games.app.sweep.run.play_sweep_run`); the client
+writes each run's subfolder as its future completes, so a sweep stopped at any point (Ctrl-C, a
+lost client) keeps every run finished so far, and ``--resume`` submits only the others. Failures:
 a task that raises is retried ``retries`` times (a deterministic error fails again, so the
 default is one retry, for a transient one such as a full scratch disk); a worker that dies
 mid-run has its runs rescheduled by the scheduler up to ``allowed-failures`` times
@@ -25,12 +25,12 @@ from imitation_games.app.sweep.run import (
     STARTED_TOPIC,
     RunOutput,
     is_complete,
-    play_run,
+    play_sweep_run,
     remove_partials,
     write_run,
 )
 from imitation_games.app.sweep.spec import SweepSpec
-from imitation_games.app.sweep.table import write_tables
+from imitation_games.app.sweep.table import write_sweep_tables
 from imitation_games.arbiter.output import package_version
 
 if TYPE_CHECKING:
@@ -104,7 +104,7 @@ def run_sweep(
             )
         finally:
             progress.finish()
-    table = write_tables(spec, folder)
+    table = write_sweep_tables(spec, folder)
     return SweepOutcome(
         folder=folder,
         table=table,
@@ -151,7 +151,7 @@ def _submit_and_collect(
         client.subscribe_topic(STARTED_TOPIC, on_started)  # type: ignore[attr-defined]
         futures = {
             client.submit(  # type: ignore[attr-defined]
-                play_run,
+                play_sweep_run,
                 run.name,
                 as_dict(run.config),
                 figures=figures,

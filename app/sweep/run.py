@@ -43,7 +43,7 @@ class RunOutput:
     version: str
 
 
-def play_run(
+def play_sweep_run(
     name: str, config_values: dict[str, Any], *, figures: bool = False, announce: str = ""
 ) -> RunOutput:
     """Run one run of a sweep in this process (a Dask task; ``config_values`` in the TOML

@@ -81,7 +81,7 @@ def cells_table(spec: SweepSpec, runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_tables(spec: SweepSpec, folder: Path) -> pd.DataFrame:
+def write_sweep_tables(spec: SweepSpec, folder: Path) -> pd.DataFrame:
     """runs.parquet, runs.csv and cells.csv of ``folder``'s complete runs (each replaced
     whole); returns the runs table."""
     runs = runs_table(spec, folder)
