@@ -5,7 +5,7 @@ the in-process part in one process, then one ``imitation simulate --preset fig6`
 one worker per core). ``--no-fig6`` skips the second part.
 
 1. In process: for 2, 5 and 20 agents, ``--games`` games of the default experiment (imitator
-   learns, cartesian space, the current default noise and parameters) through ``play_run`` on a
+   learns, cartesian space, the current default noise and parameters) through ``play`` of a
    ``LocalPopulation``, no baseline; ``--repeats`` repeats with different seeds, and the median
    games/s is reported with the spread. The measures' category-distance kernel is called once
    before any timing. The cost of a game grows with the

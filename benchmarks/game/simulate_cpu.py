@@ -114,10 +114,12 @@ def _child(games: int, agents: int) -> None:
 
     RunScheduler._baseline = timed("baseline", RunScheduler._baseline)  # type: ignore[method-assign]
     RunScheduler._variance = timed("measures", RunScheduler._variance)  # type: ignore[method-assign]
-    # the module whose play_run plays the runs: app.population's LocalPopulation.play, or in
-    # a checkout from before it (--before), app.simulate itself
-    caller: Any = population_module if hasattr(population_module, "play_run") else simulate_module
-    caller.play_run = timed("games", caller.play_run, less=("baseline", "measures"))
+    # the function that plays the runs, as app.population imports it (play_local_run; play_run
+    # in a checkout from before the rename), or in one from before app.population (--before),
+    # app.simulate's play_run
+    player = "play_local_run" if hasattr(population_module, "play_local_run") else "play_run"
+    caller: Any = population_module if hasattr(population_module, player) else simulate_module
+    setattr(caller, player, timed("games", getattr(caller, player), less=("baseline", "measures")))
     output.draw_figures = timed("figures", output.draw_figures)  # type: ignore[assignment]
     for name in ("write_outputs", "write_repertoires", "write_readme", "write_config"):
         setattr(
