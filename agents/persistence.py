@@ -12,7 +12,7 @@ import numpy as np
 from imitation_games.agents.category import ActionCategory
 from imitation_games.agents.memory import CategoryMemory
 from imitation_games.core.atomic import write_atomically
-from imitation_games.core.types import MAX_TARGETS
+from imitation_games.core.types import ACTION_SPACES, MAX_TARGETS, action_shape
 from imitation_games.protocol.codec import Packed, decode, encode_with_packed, pack_value
 from imitation_games.protocol.errors import BadRequest
 from imitation_games.protocol.messages import GameId
@@ -93,8 +93,8 @@ class MemoryFileError(ValueError):
     is wrong with it, and the file is left as it is."""
 
 
-#: the widths of an action's rows in the two action spaces (core.types.action_shape)
-_ACTION_WIDTHS = (3, 6)
+#: the widths of an action's rows in the action spaces
+_ACTION_WIDTHS = tuple(action_shape(space)[1] for space in ACTION_SPACES)
 
 
 def _count(item: dict[str, Any], name: str, where: str) -> int:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ from imitation_games.arbiter.measures import VarianceSampling
 from imitation_games.arbiter.output import package_version, write_atomically
 from imitation_games.arbiter.plan import RunPlan
 from imitation_games.core.types import ACTION_SPACES, ActionSpace
+from imitation_games.protocol.keys import check_name
 from imitation_games.protocol.messages import VARIANTS, Variant
 from imitation_games.world.sim.noise import NoiseModel
 
@@ -29,6 +30,18 @@ WORLD_BACKENDS = ("kinematic", "pybullet", "hardware")
 
 class ConfigError(ValueError):
     """A configuration that cannot be run; the message says which value and why."""
+
+
+def check_names(names: Sequence[str], flag: str, *, unique: str | None = None) -> None:
+    """Each of ``names`` (given with ``flag``) a valid key chunk; with ``unique`` (what they
+    name), none given twice. ConfigError otherwise."""
+    for name in names:
+        try:
+            check_name(name, flag)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    if unique is not None and len(set(names)) != len(names):
+        raise ConfigError(f"{flag} names {unique} twice: {list(names)}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from imitation_games.app.config import ConfigError
+from imitation_games.app.config import ConfigError, check_names
 from imitation_games.arbiter.output import write_atomically
 from imitation_games.core.jsonfile import read_json_object
-from imitation_games.protocol.keys import DEFAULT_PREFIX, check_name
+from imitation_games.protocol.keys import DEFAULT_PREFIX
 from imitation_games.protocol.timeouts import STEP_TIMEOUT
 
 LAUNCH_FILE = "launch.json"
@@ -64,13 +64,7 @@ class LaunchSettings:
             isinstance(name, str) for name in self.outside_agents
         ):
             raise ConfigError(f"outside_agents must be agent names, got {self.outside_agents!r}")
-        for name in self.outside_agents:
-            try:
-                check_name(name, "an outside agent's name")
-            except ValueError as exc:
-                raise ConfigError(str(exc)) from None
-        if len(set(self.outside_agents)) != len(self.outside_agents):
-            raise ConfigError(f"outside_agents repeats a name: {list(self.outside_agents)}")
+        check_names(self.outside_agents, "outside_agents", unique="an agent")
         for name in ("worlds", "world_processes", "count"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -9,7 +9,7 @@ import contextlib
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -432,18 +432,6 @@ def add_timeout_option(parser: argparse._ActionsContainer, *, what: str) -> None
         metavar="S",
         help=f"seconds to wait for {what} (default {STEP_TIMEOUT:g})",
     )
-
-
-def check_names(names: Sequence[str], flag: str, *, unique: str | None = None) -> None:
-    """Each of ``names`` (given with ``flag``) a valid key chunk; with ``unique`` (what they
-    name), none given twice. ConfigError otherwise."""
-    for name in names:
-        try:
-            check_name(name, flag)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-    if unique is not None and len(set(names)) != len(names):
-        raise ConfigError(f"{flag} names {unique} twice: {list(names)}")
 
 
 def check_worlds(worlds: int, *, agents: int) -> None:

@@ -15,7 +15,6 @@ from imitation_games.agents.remote import RemoteAgent
 from imitation_games.arbiter.repertoires import categories_from_wire
 from imitation_games.core.arrays import FloatArray
 from imitation_games.protocol.codec import encode
-from imitation_games.protocol.errors import GameError
 from imitation_games.protocol.keys import Keys
 from imitation_games.protocol.ports import PORT_FAILURES
 
@@ -125,8 +124,5 @@ class AgentHosts:
     def close(self) -> None:
         """Send the commits still deferred (best effort: an agent that does not answer
         settles its game when the run is resumed)."""
-        for agent_id, agent in self._agents.items():
-            try:
-                agent.flush()
-            except GameError as exc:
-                logger.warning("%s did not take the commit of its last game: %s", agent_id, exc)
+        for agent_id in self._agents:
+            self.flush(agent_id)

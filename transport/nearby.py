@@ -57,11 +57,8 @@ class NearbyPending:
     answered when :meth:`result` is first asked, so that queries to other processes sent
     after it are under way meanwhile."""
 
-    def __init__(
-        self, nearby: Nearby, service: Service, key: str, body: dict[str, Any], *, timeout: float
-    ) -> None:
+    def __init__(self, nearby: Nearby, service: Service, key: str, body: dict[str, Any]) -> None:
         self.key = key
-        self.timeout = timeout
         self._nearby = nearby
         self._service = service
         self._payload = encode(body)

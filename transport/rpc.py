@@ -214,11 +214,11 @@ def submit(
     nearby: Nearby | None = None,
 ) -> Sent:
     """Send ``body`` to the queryable ``key`` without waiting: several can be under way at once.
-    With ``nearby``, a key that a service of this process serves is answered by it directly."""
+    With ``nearby``, a key that a service of this process serves is answered by it directly
+    (in this thread, so without a timeout)."""
     service = nearby.find(key) if nearby is not None else None
-    if service is not None:
-        assert nearby is not None
-        return NearbyPending(nearby, service, key, body, timeout=timeout)
+    if nearby is not None and service is not None:
+        return NearbyPending(nearby, service, key, body)
     return Pending(session, key, body, timeout=timeout)
 
 

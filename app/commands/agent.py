@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from imitation_games.app.commands import Commands
-from imitation_games.app.config import ConfigError, ExperimentConfig
+from imitation_games.app.config import ConfigError, ExperimentConfig, check_names
 from imitation_games.app.options import (
     add_config_options,
     add_connection_options,
@@ -14,7 +14,6 @@ from imitation_games.app.options import (
     add_rule_options,
     add_timeout_option,
     at_least,
-    check_names,
     connection_from_args,
     experiment_from_args,
 )

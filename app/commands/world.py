@@ -8,7 +8,7 @@ import dataclasses
 from pathlib import Path
 
 from imitation_games.app.commands import Commands
-from imitation_games.app.config import ConfigError
+from imitation_games.app.config import ConfigError, check_names
 from imitation_games.app.options import (
     add_config_options,
     add_connection_options,
@@ -16,7 +16,6 @@ from imitation_games.app.options import (
     add_rule_options,
     add_timeout_option,
     add_world_options,
-    check_names,
     connection_from_args,
     experiment_from_args,
 )
