@@ -137,7 +137,9 @@ def encode_error(error: GameError) -> bytes:
     )
 
 
-def _unpack(data: bytes) -> dict[str, Any]:
+def unpack_envelope(data: bytes) -> dict[str, Any]:
+    """The envelope map of a payload, its schema version checked; BadRequest saying what is
+    wrong with it (:func:`decode` and :func:`decode_reply` read their body from it)."""
     try:
         message = msgpack.unpackb(data, ext_hook=_ext_hook, raw=False, strict_map_key=True)
     except BadRequest:
@@ -154,7 +156,7 @@ def _unpack(data: bytes) -> dict[str, Any]:
 
 def decode(data: bytes) -> dict[str, Any]:
     """The body of a request payload; BadRequest saying what is wrong with it."""
-    message = _unpack(data)
+    message = unpack_envelope(data)
     body = message.get("body")
     if not isinstance(body, dict):
         raise BadRequest("payload has no body map")
@@ -163,7 +165,7 @@ def decode(data: bytes) -> dict[str, Any]:
 
 def decode_reply(data: bytes) -> dict[str, Any]:
     """The body of a reply; the remote participant's error raised as a GameError."""
-    message = _unpack(data)
+    message = unpack_envelope(data)
     error = message.get("error")
     if isinstance(error, dict):
         raise error_from_code(str(error.get("code")), str(error.get("message")))

@@ -27,7 +27,7 @@ _EXPORTS = {
     "wait_until": "router",
     "wait_alive": "router",
     "Population": "population",
-    "population": "population",
+    "started_population": "population",
     "small_config": "population",
     "ProcessPopulation": "processes",
     "Processes": "processes",

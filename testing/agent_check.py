@@ -11,8 +11,9 @@ import numpy as np
 from imitation_games.core.types import ExecutionKey, action_shape
 from imitation_games.protocol.messages import GameId, Lease, Role
 from imitation_games.protocol.wire import game_id_to_wire
-from imitation_games.testing.agent_probe import LEASE_SECONDS, NOBODY, PEER, AgentProbe
+from imitation_games.testing.agent_probe import NOBODY, PEER, AgentProbe
 from imitation_games.testing.probe import (
+    LEASE_SECONDS,
     is_observation,
     outcome_codes,
     token,
@@ -37,16 +38,17 @@ class AgentCheck(AgentProbe):
         reported at once."""
         if not self.presence():
             return self.report
-        self.malformed()
-        self.missing_game()
-        self.refused_starts()
-        self.first_game()
-        self.staged_game()
-        self.stale_leases()
-        self.imitator()
-        self.reads()
-        self.step()
-        return self.report
+        return self.rules(
+            self.malformed,
+            self.missing_game,
+            self.refused_starts,
+            self.first_game,
+            self.staged_game,
+            self.stale_leases,
+            self.imitator,
+            self.reads,
+            self.step,
+        )
 
     def presence(self) -> bool:
         self.holds_token("agent", self.agent)
@@ -57,6 +59,8 @@ class AgentCheck(AgentProbe):
             if not isinstance(answer.body.get(name), kind)
             or (kind is int and isinstance(answer.body.get(name), bool))
         ]
+        # present, each nil when there is none
+        wrong += [name for name in ("game", "identity", "last") if name not in answer.body]
         host = answer.body.get("host", [])
         if answer.ok and self.agent not in host:
             wrong.append("host (without the agent)")
@@ -168,7 +172,10 @@ class AgentCheck(AgentProbe):
             "initiate.empty-memory",
             "with an empty memory, initiate adds a category (one execution) and answers "
             "observation nil",
-            answer.ok and "observation" in answer.body and answer.body["observation"] is None,
+            answer.ok
+            and "observation" in answer.body
+            and answer.body["observation"] is None
+            and moved == 1,
             f"{answer.describe()}; executions under the lease: {moved}",
         )
         concluded = self.op("conclude", {"id": game_id_to_wire(game), "success": False})
@@ -199,7 +206,10 @@ class AgentCheck(AgentProbe):
             "commit.repeated",
             "a repeated commit is refused with unknown-game and changes nothing (categories, "
             "usage, success, last game)",
-            again.is_error("unknown-game") and idle and self.repertoire() == kept,
+            again.is_error("unknown-game")
+            and idle
+            and kept is not None
+            and self.repertoire() == kept,
             f"{again.describe()}; {seen}",
         )
         self.world.release(lease.token)
@@ -255,7 +265,7 @@ class AgentCheck(AgentProbe):
             "abort.after-stage",
             "abort after conclude answers {} and drops everything the game staged (the "
             "categories' actions, usage and success, and the last game kept are as before)",
-            concluded.ok and aborted.ok and idle and after == kept,
+            concluded.ok and aborted.ok and idle and kept is not None and after == kept,
             f"conclude {concluded.describe()}; abort {aborted.describe()}; {seen}; kept "
             f"unchanged: {after == kept} (last game {after[1] if after else None})",
         )

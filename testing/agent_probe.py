@@ -7,11 +7,12 @@ from typing import Any
 
 import numpy as np
 
+from imitation_games.arbiter.game import new_lease
 from imitation_games.core.seeding import keyed_rng
 from imitation_games.core.types import ActionSpace
 from imitation_games.protocol.messages import GameId, GameStart, Lease, Role, Variant
 from imitation_games.protocol.wire import start_to_wire
-from imitation_games.testing.probe import ParticipantCheck, Wire, token
+from imitation_games.testing.probe import LEASE_SECONDS, ParticipantCheck, Wire
 from imitation_games.testing.report import Report
 from imitation_games.world.world import World
 
@@ -19,8 +20,6 @@ from imitation_games.world.world import World
 PEER = "check-peer"
 #: an agent name no host serves
 NOBODY = "check-nobody"
-#: how long the check's leases last (seconds), unless a rule needs them short
-LEASE_SECONDS = 60.0
 
 
 class AgentProbe(ParticipantCheck):
@@ -53,6 +52,10 @@ class AgentProbe(ParticipantCheck):
         """The key expression of the agent's ``operation``."""
         return self.wire.keys.agent(self.agent, operation)
 
+    def end_leases(self) -> None:
+        """End the leases on the check's own world."""
+        self.world.revoke()
+
     def game(self) -> GameId:
         """A new game of the check's run."""
         self._games += 1
@@ -62,7 +65,7 @@ class AgentProbe(ParticipantCheck):
         self, game: GameId, agents: tuple[str, ...], *, duration: float = LEASE_SECONDS
     ) -> Lease:
         """A lease of ``game`` on the check's world, granted there."""
-        lease = Lease(token(), self.world_id, game, agents, duration)
+        lease = new_lease(world_id=self.world_id, game=game, agents=agents, duration=duration)
         self.world.grant(lease)
         return lease
 

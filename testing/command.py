@@ -18,6 +18,7 @@ from imitation_games.app.options import endpoint, key_prefix, seconds, seconds_o
 from imitation_games.core.types import ACTION_SPACES
 from imitation_games.protocol.keys import DEFAULT_PREFIX, check_name
 from imitation_games.protocol.messages import VARIANTS
+from imitation_games.testing.probe import CHECK_TIMEOUT, CHECK_WAIT
 from imitation_games.transport.connection import DEFAULT_ENDPOINT
 
 if TYPE_CHECKING:
@@ -86,16 +87,17 @@ def add(commands: Commands, common: list[argparse.ArgumentParser]) -> None:
     parser.add_argument(
         "--timeout",
         type=seconds,
-        default=5.0,
+        default=CHECK_TIMEOUT,
         metavar="S",
-        help="seconds to wait for any one answer (default 5)",
+        help=f"seconds to wait for any one answer (default {CHECK_TIMEOUT:g})",
     )
     parser.add_argument(
         "--wait",
         type=seconds_or_zero,
-        default=10.0,
+        default=CHECK_WAIT,
         metavar="S",
-        help="seconds to wait for the participant's liveliness token first (default 10)",
+        help=f"seconds to wait for the participant's liveliness token first (default "
+        f"{CHECK_WAIT:g})",
     )
     parser.add_argument(
         "--zenoh-config",

@@ -27,7 +27,7 @@ from imitation_games.core.types import ActionSpace
 from imitation_games.protocol.keys import DEFAULT_PREFIX, Keys, check_name
 from imitation_games.protocol.messages import Variant
 from imitation_games.testing.agent_check import AgentCheck
-from imitation_games.testing.probe import Wire
+from imitation_games.testing.probe import CHECK_TIMEOUT, CHECK_WAIT, Wire
 from imitation_games.testing.report import Report
 from imitation_games.testing.router import client, opened
 from imitation_games.testing.world_check import WorldCheck
@@ -35,12 +35,6 @@ from imitation_games.world.serve import ArmsService, WorldService
 from imitation_games.world.world import World
 
 logger = logging.getLogger(__name__)
-
-#: how long the check waits for one answer, unless told (seconds)
-CHECK_TIMEOUT = 5.0
-#: how long the check waits for the participant's token, unless told (seconds): one just
-#: started has not declared it yet
-CHECK_WAIT = 10.0
 
 
 def check_agent(

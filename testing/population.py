@@ -171,7 +171,7 @@ class Population(PopulationNames):
 
 
 @contextlib.contextmanager
-def population(
+def started_population(
     endpoint: str, prefix: str, config: ExperimentConfig, **options: Any
 ) -> Iterator[Population]:
     """A started :class:`Population` with its arbiter, closed on the way out."""

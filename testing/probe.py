@@ -13,11 +13,19 @@ import msgpack
 import numpy as np
 import zenoh
 
-from imitation_games.protocol.codec import SCHEMA_VERSION, _ext_hook, encode
+from imitation_games.protocol.codec import SCHEMA_VERSION, encode, unpack_envelope
 from imitation_games.protocol.errors import BadRequest
 from imitation_games.protocol.keys import Keys
 from imitation_games.testing.report import Report
 from imitation_games.transport.rpc import ZENOH_TIMEOUT
+
+#: how long the checks' leases last (seconds), unless a rule needs them short
+LEASE_SECONDS = 60.0
+#: how long the check waits for one answer, unless told (seconds)
+CHECK_TIMEOUT = 5.0
+#: how long the check waits for the participant's token, unless told (seconds): one just
+#: started has not declared it yet
+CHECK_WAIT = 10.0
 
 
 @dataclass(frozen=True)
@@ -62,18 +70,11 @@ def _short(value: Any, depth: int = 0) -> str:
 
 
 def _envelope(data: bytes) -> dict[str, Any] | str:
-    """The envelope map, or why it is not one."""
+    """The envelope map, or why it is not one (the codec's own words)."""
     try:
-        message = msgpack.unpackb(data, ext_hook=_ext_hook, raw=False, strict_map_key=True)
+        return unpack_envelope(data)
     except BadRequest as exc:
         return str(exc)
-    except Exception as exc:  # msgpack raises several unrelated types for garbage
-        return f"not msgpack ({type(exc).__name__})"
-    if not isinstance(message, dict):
-        return "not a msgpack map"
-    if message.get("v") != SCHEMA_VERSION:
-        return f"schema version {message.get('v')!r}, not {SCHEMA_VERSION}"
-    return message
 
 
 class Wire:
@@ -153,8 +154,8 @@ def outcome_codes(results: object, *, ok: Callable[[dict[str, Any]], bool]) -> o
     return [
         "ok"
         if isinstance(r, dict) and ok(r)
-        else (r.get("error") or {}).get("code")
-        if isinstance(r, dict)
+        else r["error"].get("code")
+        if isinstance(r, dict) and isinstance(r.get("error"), dict)
         else repr(r)
         for r in results
     ]
@@ -192,6 +193,10 @@ class ParticipantCheck:
         """The key expression of the participant's ``operation``."""
         raise NotImplementedError
 
+    def end_leases(self) -> None:
+        """End every lease the check granted (after a group that stopped half-way)."""
+        raise NotImplementedError
+
     def op(self, operation: str, body: dict[str, Any]) -> Answer:
         """Ask the participant for ``operation``."""
         return self.wire.call(self.key(operation), body)
@@ -200,6 +205,23 @@ class ParticipantCheck:
         """Record rule ``name`` with what was seen (an answer, or words); whether it passed."""
         seen = answer if isinstance(answer, str) else answer.describe()
         return self.report.add(name, expected, passed, seen)
+
+    def rules(self, *groups: Callable[[], object]) -> Report:
+        """Check each group of rules in order, and the report. An answer so malformed that a
+        group cannot even take it apart fails that group's rule ``GROUP.answered`` (what was
+        raised, in the report) and the check goes on with the next group."""
+        for group in groups:
+            try:
+                group()
+            except Exception as exc:  # a broken participant must not crash its check
+                self.rule(
+                    f"{group.__name__.strip('_')}.answered",
+                    "its answers have the shapes the contract gives them",
+                    False,
+                    f"{type(exc).__name__}: {exc}",
+                )
+                self.end_leases()  # the group's lease must not stand in the next one's way
+        return self.report
 
     def holds_token(self, role: str, participant: str) -> bool:
         """The rule that ``participant`` (an agent's or a world's name, by ``role``) holds its

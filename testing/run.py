@@ -14,7 +14,7 @@ from typing import Any
 import pandas as pd
 
 from imitation_games.app.config import ExperimentConfig, write_config
-from imitation_games.testing.processes import CLI, new_tag, tagged_environment
+from imitation_games.testing.processes import Processes
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,6 @@ def play_run(
     settings.mkdir(parents=True, exist_ok=True)
     write_config(settings, config)
     argv = [
-        *CLI,
         "arbiter",
         "--config",
         str(settings / "config.toml"),
@@ -87,23 +86,19 @@ def play_run(
     argv += [arg for world in worlds for arg in ("--world-id", world)]
     if zenoh_config is not None:
         argv += ["--zenoh-config", str(zenoh_config)]
-    log = settings / "arbiter.log"
-    with log.open("wb") as handle:
-        process = subprocess.Popen(
-            argv,
-            stdin=subprocess.DEVNULL,
-            stdout=handle,
-            stderr=subprocess.STDOUT,
-            env=tagged_environment(new_tag()),
-        )
-        try:
-            code = process.wait(timeout=within)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            code = None
+    # tagged, logging to settings/arbiter.log, as every process the kit starts
+    processes = Processes(settings)
+    process = processes.start("arbiter", argv)
+    try:
+        code: int | None = process.wait(timeout=within)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        code = None
     if code != 0:
-        tail = log.read_text(errors="replace")[-3000:]
+        # its own log: a folder an earlier call ran in holds the earlier arbiter's as well
+        name = next(key for key, started in processes.started.items() if started is process)
+        tail = processes.log(name.replace("#", "."))[-3000:]
         what = f"exited with code {code}" if code is not None else f"ran over {within} s"
         raise RunFailed(f"the arbiter {what}; the end of its log:\n{tail}")
     return RunTables.read(out)

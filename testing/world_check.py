@@ -9,11 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from imitation_games.arbiter.game import new_lease
 from imitation_games.core.types import ActionSpace, WorldInfo
 from imitation_games.protocol.errors import GameError
 from imitation_games.protocol.messages import GameId, Lease
 from imitation_games.protocol.wire import info_from_wire, lease_to_wire
 from imitation_games.testing.probe import (
+    LEASE_SECONDS,
     Answer,
     ParticipantCheck,
     Wire,
@@ -25,7 +27,6 @@ from imitation_games.testing.report import Report
 
 #: the agents the check's leases name (the check performs as them)
 INITIATOR, IMITATOR, STRANGER = "check-initiator", "check-imitator", "check-stranger"
-LEASE_SECONDS = 60.0
 #: the run the check's games are of: far from a real run's numbers
 RUN = 2**30
 
@@ -59,12 +60,18 @@ class WorldCheck(ParticipantCheck):
         """The key expression of the world's ``operation``."""
         return self.wire.keys.world(self.world, operation)
 
+    def end_leases(self) -> None:
+        """End every lease on the world (its ``revoke``)."""
+        self.op("revoke", {})
+
     def lease(self, *, duration: float = LEASE_SECONDS, game: GameId | None = None) -> Lease:
         """A new lease of a new game (or of ``game``) on this world for the check's pair."""
         if game is None:
             self._games += 1
             game = GameId(RUN, self._games)
-        return Lease(token(), self.world, game, (INITIATOR, IMITATOR), duration)
+        return new_lease(
+            world_id=self.world, game=game, agents=(INITIATOR, IMITATOR), duration=duration
+        )
 
     def grant(self, lease: Lease) -> Answer:
         """Grant ``lease`` on the world."""
@@ -87,15 +94,17 @@ class WorldCheck(ParticipantCheck):
         """Every rule, in order; a world whose info cannot be read is reported at once."""
         if not self.presence():
             return self.report
-        self.malformed()
-        self.grants()
-        self.executions()
-        self.noise()
-        self.slots()
-        self.expiry()
-        self.arms()
-        self.op("revoke", {})
-        return self.report
+        report = self.rules(
+            self.malformed,
+            self.grants,
+            self.executions,
+            self.noise,
+            self.slots,
+            self.expiry,
+            self.arms,
+        )
+        self.end_leases()  # none of the check's left in force
+        return report
 
     def presence(self) -> bool:
         self.holds_token("world", self.world)
@@ -116,18 +125,20 @@ class WorldCheck(ParticipantCheck):
         assert info is not None
         self.action = reachable_action(info, self.space)
         arms = self.op("arms", {})
-        worlds = arms.body.get("worlds")
-        self.lead = str(arms.body.get("lead", self.world))
+        worlds, lead = arms.body.get("worlds"), arms.body.get("lead")
         self.rule(
             "arms.lead",
             "arms answers lead and worlds, the world and its lead among them",
             arms.ok
             and isinstance(worlds, list)
+            and isinstance(lead, str)
             and self.world in worlds
-            and self.lead in worlds
-            and self.lead == min(worlds),
+            and lead in worlds
+            and lead == min(worlds),
             arms,
         )
+        # the later rules' keys: the world's own, if it named no lead
+        self.lead = lead if isinstance(lead, str) else self.world
         revoked = self.op("revoke", {})
         self.rule("revoke.answers", "revoke answers {}", revoked.ok, revoked)
         return True

@@ -26,7 +26,7 @@ from imitation_games.protocol.codec import _ext_hook, decode_reply, encode
 from imitation_games.protocol.errors import GameError
 from imitation_games.protocol.messages import GameId, GameStart, Lease, Role
 from imitation_games.protocol.wire import game_id_to_wire, lease_to_wire, start_to_wire
-from imitation_games.testing.population import population
+from imitation_games.testing.population import started_population
 from imitation_games.testing.router import client, zenoh_router
 from imitation_games.transport.rpc import call
 from tests.zenoh_fixtures import AGENT_OPERATIONS, WORLD_OPERATIONS, memory_snapshot
@@ -109,7 +109,7 @@ def rig() -> Iterator[Rig]:
     seed = run_seeds(config.seed, 1)[0]
     # module-scoped (the rig's games are played once for every bad-input test), so the router
     # is the installed builder's rather than the function-scoped imitation_router fixture
-    with zenoh_router() as endpoint, population(endpoint, PREFIX, config) as pop:
+    with zenoh_router() as endpoint, started_population(endpoint, PREFIX, config) as pop:
         assert pop.arbiter is not None
         pop.arbiter.play_run(0, seed)  # memories with categories, usage and successes
         assert all(s.agent.size() > 0 for s in pop.agent_services.values())

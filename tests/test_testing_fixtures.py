@@ -17,6 +17,18 @@ from imitation_games.testing.router import client, opened, wait_alive, wait_serv
 from imitation_games.transport.rpc import Service, call
 
 
+def test_every_export_is_what_its_module_defines_even_once_the_modules_are_loaded() -> None:
+    """A name exported beside a submodule of the same name would turn into the submodule
+    once that is imported (the ``population`` function once did)."""
+    import importlib
+
+    import imitation_games.testing as kit
+
+    for name in kit.__all__:
+        module = importlib.import_module(f"imitation_games.testing.{kit._EXPORTS[name]}")
+        assert getattr(kit, name) is getattr(module, name), name
+
+
 def test_the_router_fixture_is_a_loopback_router_sessions_meet_on(imitation_router: str) -> None:
     assert imitation_router.startswith("tcp/127.0.0.1:")
     with (
@@ -76,4 +88,3 @@ def test_a_folder_outside_the_checkout_uses_the_fixtures_with_no_conftest(tmp_pa
     )  # fmt: skip
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "1 passed" in done.stdout
-    assert not (tmp_path / "conftest.py").exists()

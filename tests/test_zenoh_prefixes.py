@@ -18,7 +18,7 @@ from imitation_games.app.config import ExperimentConfig, resolve
 from imitation_games.app.population import LocalPopulation
 from imitation_games.arbiter.run import RunResult
 from imitation_games.core.seeding import run_seeds
-from imitation_games.testing.population import population
+from imitation_games.testing.population import started_population
 from imitation_games.testing.router import client, opened
 from tests.zenoh_fixtures import EventLog, game_rows
 
@@ -51,8 +51,8 @@ def test_two_prefixes_on_one_router_run_at_once_without_seeing_each_other(
     errors: list[BaseException] = []
     endpoint = imitation_router
     with (
-        population(endpoint, "exp", configs["exp"]) as outer,
-        population(endpoint, "exp/inner", configs["exp/inner"]) as inner,
+        started_population(endpoint, "exp", configs["exp"]) as outer,
+        started_population(endpoint, "exp/inner", configs["exp/inner"]) as inner,
     ):
         pops = {"exp": outer, "exp/inner": inner}
         with opened(client(endpoint, "exp")) as watcher:

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from imitation_games.testing.plugin import PopulationFactory
-from imitation_games.testing.population import population
+from imitation_games.testing.population import started_population
 from imitation_games.testing.router import client, opened
 from tests.zenoh_fixtures import EventLog, RunInThread, memory_snapshot, one_worker_config
 
@@ -97,7 +97,7 @@ def test_with_two_worlds_the_run_completes_on_one_when_the_other_is_gone_for_goo
     config = one_worker_config(agents=4, games=200, seed=2, baseline_games=0)
     endpoint = imitation_router
     with (
-        population(endpoint, "one-left", config, worlds=2, timeout=3.0) as pop,
+        started_population(endpoint, "one-left", config, worlds=2, timeout=3.0) as pop,
     ):
         assert pop.arbiter is not None
         runner = RunInThread(pop.arbiter, config).start()
@@ -118,7 +118,7 @@ def test_the_baseline_is_measured_on_a_world_that_is_there(imitation_router: str
     config = one_worker_config(agents=4, games=200, seed=2, baseline_games=20)
     endpoint = imitation_router
     with (
-        population(endpoint, "baseline", config, worlds=2, timeout=3.0) as pop,
+        started_population(endpoint, "baseline", config, worlds=2, timeout=3.0) as pop,
     ):
         assert pop.arbiter is not None
 
