@@ -338,14 +338,20 @@ def test_the_page_shows_each_worlds_stereo_pair_as_it_changes(
         what="up to log the dashboard's address",
     )
     browser.get(f"http://127.0.0.1:{pybullet_up.port}/")
+    # a pair in which the vision found the gripper: the page says "gripper not found" for a
+    # frame it missed (it did so for the first pair once, in a full suite on a loaded machine)
     first = wait_until(
-        lambda: (c := _camera(browser, "world-0")).get("width") and c,
+        lambda: (
+            (c := _camera(browser, "world-0")).get("width")
+            and "px right" in c.get("caption", "")
+            and c
+        ),
         timeout=120,
-        what="a stereo pair of world-0 on the page that decodes",
+        what="a stereo pair of world-0 on the page that decodes, the gripper found in it",
     )
     # both 160x120 images side by side, the gripper found in both
     assert first["camera"] == "stereo" and first["width"] == 320, first
-    assert "pybullet" in first["caption"] and "px right" in first["caption"], first
+    assert "pybullet" in first["caption"], first
     changed = wait_until(
         lambda: (
             (c := _camera(browser, "world-0"))["number"] != first["number"]

@@ -22,7 +22,7 @@ from imitation_games.agents.persistence import (
 )
 from imitation_games.core.types import action_shape
 from imitation_games.protocol.codec import encode
-from tests.processes import CLI
+from tests.processes import run_command
 
 ROOT = Path(__file__).resolve().parent.parent
 ACTION = np.array([[0.15, 0.0, 0.2], [0.2, 0.05, 0.18]])
@@ -101,22 +101,16 @@ def test_the_agent_command_refuses_a_bad_file_in_one_line(tmp_path: Path, case: 
     memory = tmp_path / "memory"
     memory.mkdir()
     (memory / "agent-0.msgpack").write_bytes(encode(BAD_FILES[case][0]))
-    done = subprocess.run(
-        [
-            *CLI,
-            "agent",
-            "--id",
-            "agent-0",
-            "--memory-dir",
-            str(memory),
-            "--connect",
-            "tcp/127.0.0.1:9",
-        ],
+    done = run_command(
+        "agent",
+        "--id",
+        "agent-0",
+        "--memory-dir",
+        str(memory),
+        "--connect",
+        "tcp/127.0.0.1:9",
         cwd=ROOT,
-        capture_output=True,
-        text=True,
         timeout=60,
-        check=False,
     )
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
@@ -142,18 +136,8 @@ def test_a_trajectory_memory_is_checked_against_the_experiments_via_points(
     save_memory(tmp_path / "agent-0.msgpack", agent_id="agent-0", run=0, memory=memory)
 
     def served(*options: str) -> subprocess.CompletedProcess[str]:
-        argv = [
-            *CLI,
-            *command,
-            "--memory-dir",
-            str(tmp_path),
-            *options,
-            "--connect",
-            "tcp/127.0.0.1:9",
-        ]
-        return subprocess.run(
-            argv, cwd=ROOT, capture_output=True, text=True, timeout=60, check=False
-        )
+        argv = [*command, "--memory-dir", str(tmp_path), *options, "--connect", "tcp/127.0.0.1:9"]
+        return run_command(*argv, cwd=ROOT, timeout=60)
 
     refused = served()
     assert refused.returncode == 2 and "have shape (4, 3)" in refused.stderr, refused.stderr

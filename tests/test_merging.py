@@ -12,7 +12,7 @@ from imitation_games.agents.params import GameParams
 from imitation_games.agents.rules import imitator_feedback
 from imitation_games.app.config import ConfigError, ExperimentConfig, resolve
 from imitation_games.app.population import LocalPopulation
-from imitation_games.arbiter.run import RunResult, play_local_run
+from imitation_games.arbiter.run import RunResult
 from imitation_games.core.seeding import run_seeds
 from tests.helpers import agents_on, centre_action, game_body, quiet_world
 
@@ -101,15 +101,7 @@ def test_an_imitators_copy_of_an_observation_close_to_its_category_is_merged_bac
 
 def _play(config: ExperimentConfig) -> tuple[RunResult, LocalPopulation]:
     population = LocalPopulation.build(config)
-    result = play_local_run(
-        plan=config.plan,
-        run=0,
-        run_seed=run_seeds(config.seed, 1)[0],
-        agents=population.agents,
-        world=population.world,
-        world_id=population.world.info().world_id,
-    )
-    return result, population
+    return population.play(config, run=0, run_seed=run_seeds(config.seed, 1)[0]), population
 
 
 @pytest.mark.slow

@@ -108,4 +108,5 @@ def test_calls_from_this_process_and_over_zenoh_are_answered_one_at_a_time(
         thread.join()
     finally:
         service.close()
+    assert nearby.calls == 20  # the thread's calls were the direct ones
     assert most[0] == 1

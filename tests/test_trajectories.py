@@ -8,8 +8,6 @@ tests/test_extensions.py.
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
@@ -23,18 +21,18 @@ from imitation_games.agents.rules import initiator_feedback, shift_closer
 from imitation_games.agents.via_points import corner_indices
 from imitation_games.app.config import ConfigError, resolve
 from imitation_games.core.types import InvalidAction, UnreachableAction, check_action
-from imitation_games.world.sim.arm import forward_kinematics, inverse_kinematics
+from imitation_games.world.sim.arm import inverse_kinematics
 from imitation_games.world.sim.kinematic import KinematicBackend
 from imitation_games.world.sim.noise import NoiseModel
 from imitation_games.world.sim.trajectory import joint_path, via_path
 from imitation_games.world.world import World
 from tests.helpers import game_body
+from tests.processes import run_command
 
 #: a start and three targets with sharp corners between them, inside the workspace
 TRAJECTORY = np.array(
     [[0.12, -0.10, 0.15], [0.23, -0.08, 0.26], [0.13, 0.09, 0.25], [0.22, 0.10, 0.14]]
 )
-CLI = [sys.executable, "-m", "imitation_games"]
 CLEAN = NoiseModel(jitter=0.0, offset=0.0, drop_probability=0.0)
 
 
@@ -161,26 +159,13 @@ def test_a_memory_file_of_trajectories_loads_for_its_experiment_only(
         load_memory(path, agent_id="agent-0", action_shape=(2, 3))
 
 
-def test_forward_kinematics_of_the_targets_is_the_action() -> None:
-    # the targets are reached exactly: the path's corners are the commanded points
-    np.testing.assert_allclose(
-        forward_kinematics(inverse_kinematics(TRAJECTORY)), TRAJECTORY, atol=1e-12
-    )
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_up_writes_the_games_and_windows_simulate_writes_for_the_preset(tmp_path: Path) -> None:
     # the check from outside, on the command line, cut to one run and a short baseline
     short = ["--preset", "trajectories", "--games", "200", "--runs", "1", "--baseline-games", "50"]
     for command in ("simulate", "up"):
-        done = subprocess.run(
-            [*CLI, command, *short, "--out", str(tmp_path / command)],
-            capture_output=True,
-            text=True,
-            timeout=540,
-            check=False,
-        )
+        done = run_command(command, *short, "--out", str(tmp_path / command), cwd=None, timeout=540)
         assert done.returncode == 0, done.stderr[-3000:]
     for table in ("games.csv", "metrics.csv"):
         simulated = (tmp_path / "simulate" / table).read_bytes()

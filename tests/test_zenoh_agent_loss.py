@@ -18,6 +18,7 @@ from imitation_games.app.config import ExperimentConfig
 from imitation_games.arbiter.distributed import DistributedArbiter
 from imitation_games.arbiter.membership import Membership
 from imitation_games.protocol.errors import PeerGone
+from imitation_games.protocol.keys import Keys
 from imitation_games.testing.plugin import PopulationFactory
 from imitation_games.testing.router import client, opened, wait_until
 from tests.zenoh_fixtures import EventLog, RunInThread, memory_snapshot, one_worker_config
@@ -173,17 +174,17 @@ def test_an_agent_whose_token_came_back_is_not_drawn_until_it_is_settled(
         opened(client(imitation_router, "ready")) as arbiter_session,
         opened(client(imitation_router, "ready")) as agent_session,
     ):
+        keys = Keys("ready")
         arbiter = DistributedArbiter(
             arbiter_session,
-            client(imitation_router, "ready").keys,
+            keys,
             config.plan,
             agent_ids=["agent-0", "agent-1"],
             world_ids=["world-0"],
             timeout=2.0,
         )
         try:
-            key = "ready/alive/agent/agent-0"
-            token = agent_session.liveliness().declare_token(key)
+            token = agent_session.liveliness().declare_token(keys.alive("agent", "agent-0"))
             wait_until(
                 lambda: "agent-0" in arbiter.membership.live("agent"), timeout=10, what="token"
             )
@@ -192,7 +193,7 @@ def test_an_agent_whose_token_came_back_is_not_drawn_until_it_is_settled(
             assert arbiter.live_agents() == frozenset({"agent-0"})
             before = arbiter.membership.generation("agent", "agent-0")
             token.undeclare()  # the process dies and up restarts it
-            token = agent_session.liveliness().declare_token(key)
+            token = agent_session.liveliness().declare_token(keys.alive("agent", "agent-0"))
             wait_until(
                 lambda: arbiter.membership.generation("agent", "agent-0") == before + 2,
                 timeout=10,

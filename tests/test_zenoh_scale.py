@@ -11,7 +11,6 @@ import pytest
 from imitation_games.agents.serve import AgentService, serve_agents
 from imitation_games.arbiter.distributed import DistributedArbiter
 from imitation_games.testing.population import Population
-from imitation_games.testing.router import client
 from tests.zenoh_fixtures import assert_same_rows, one_worker_config, reference_run
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
@@ -36,8 +35,7 @@ def test_one_host_process_answers_for_its_agents_and_the_sampled_cv_equals_simul
         return answer(self, body)
 
     monkeypatch.setattr(AgentService, "_repertoires", counted)
-    endpoint = imitation_router
-    pop = Population(endpoint, "scale-host", config)
+    pop = Population(imitation_router, "scale-host", config)
     try:
         pop.start_world("world-0")
         host = pop.connection.open()
@@ -53,8 +51,10 @@ def test_one_host_process_answers_for_its_agents_and_the_sampled_cv_equals_simul
             timeout=pop.timeout,
         )
         pop.agent_services = {s.agent.agent_id: s for s in services}
+        # in the population's sessions, so that its close closes this one too
+        pop.sessions["arbiter"] = pop.connection.open()
         arbiter = pop.arbiter = DistributedArbiter(
-            client(endpoint, "scale-host").open(),
+            pop.sessions["arbiter"],
             pop.keys,
             config.plan,
             agent_ids=pop.agent_ids,
