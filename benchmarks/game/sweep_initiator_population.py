@@ -20,6 +20,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import matplotlib
@@ -38,10 +39,11 @@ VARIANTS: dict[str, list[str]] = {
 
 
 def run_one(out: Path, variant: str, agents: int, games: int, runs: int, seed: int) -> dict:
-    """The summary of one point, running it first if its folder has none."""
+    """The summary of one point, running it first if its folder has none of these games, runs
+    and seed (a folder of an earlier call with other ones is run again)."""
     folder = out / variant / f"{agents}agents"
     summary = folder / "summary.json"
-    if not summary.exists():
+    if not summary.exists() or not _measured(folder, games=games, runs=runs, seed=seed):
         command = [
             sys.executable, "-m", "imitation_games", "simulate", "--preset", "fig12",
             "--agents", str(agents), "--games", str(games), "--runs", str(runs),
@@ -50,6 +52,12 @@ def run_one(out: Path, variant: str, agents: int, games: int, runs: int, seed: i
         ]  # fmt: skip
         subprocess.run(command, check=True, capture_output=True)
     return json.loads(summary.read_text())
+
+
+def _measured(folder: Path, *, games: int, runs: int, seed: int) -> bool:
+    """Whether the run folder ``folder`` is of ``games`` games, ``runs`` runs and ``seed``."""
+    config = tomllib.loads((folder / "config.toml").read_text())
+    return (config.get("games"), config.get("runs"), config.get("seed")) == (games, runs, seed)
 
 
 def _per_run(summary: dict, key: str) -> list[float]:

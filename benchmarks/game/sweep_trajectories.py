@@ -50,12 +50,13 @@ from imitation_games.world.sim.trajectory import move_duration
 
 
 class ArmClock:
-    """A kinematic backend that also adds up the time a real arm would move for it."""
+    """A kinematic backend that also adds up the time a real arm would move for it, and the
+    process time that adding up costs (``own_cpu``: not the game's, so left out of its CPU)."""
 
     def __init__(self, backend: KinematicBackend) -> None:
         self.backend = backend
         self.where: FloatArray | None = None
-        self.observed = self.approach = 0.0
+        self.observed = self.approach = self.own_cpu = 0.0
         self.executions = self.frames = 0
 
     @property
@@ -66,6 +67,7 @@ class ArmClock:
         self, action: FloatArray, *, space: ActionSpace, rng: np.random.Generator
     ) -> FloatArray:
         observation = self.backend.observe(action, space=space, rng=rng)
+        began = time.process_time()
         joints = self.backend.joints_of(action, space=space)
         geometry, floor = self.backend.geometry, 1.0 / self.backend.info.frame_rate
         if self.where is not None:
@@ -76,6 +78,7 @@ class ArmClock:
         self.where = joints[-1]
         self.executions += 1
         self.frames += len(observation)
+        self.own_cpu += time.process_time() - began
         return observation
 
     def reading(self) -> tuple[float, float, int, int]:
@@ -103,12 +106,12 @@ def play_point(agents: int, targets: int, run: int, *, games: int, seed: int) ->
     measured = schedule.random_baseline_success
 
     def timed_baseline(*args: Any, **kwargs: Any) -> float:
-        before, cpu = clock.reading(), time.process_time()
+        before, own, cpu = clock.reading(), clock.own_cpu, time.process_time()
         try:
             return measured(*args, **kwargs)
         finally:
             baseline["cpu"] = time.process_time() - cpu
-            baseline["before"] = before
+            baseline["before"], baseline["own"] = before, own
 
     schedule.random_baseline_success = timed_baseline  # type: ignore[assignment]
     try:
@@ -126,8 +129,12 @@ def play_point(agents: int, targets: int, run: int, *, games: int, seed: int) ->
         "targets": targets,
         "run": run,
         "games": games,
+        "seed": seed,
         **final,
-        "cpu_ms_per_game": 1000.0 * (cpu - baseline.get("cpu", 0.0)) / games,
+        # the games' own: without the baseline's, nor the arm clock's bookkeeping during them
+        "cpu_ms_per_game": 1000.0
+        * (cpu - baseline.get("cpu", 0.0) - baseline.get("own", clock.own_cpu))
+        / games,
         "arm_observed_s_per_game": observed / games,
         "arm_approach_s_per_game": approach / games,
         "executions_per_game": executions / games,
@@ -218,6 +225,11 @@ def figure(points: list[dict[str, Any]], out: Path, *, games: int) -> Path:
     return path
 
 
+def _key(point: dict[str, Any]) -> tuple[Any, ...]:
+    """What a stored point was measured for (a point stored without its seed matches none)."""
+    return (point["agents"], point["targets"], point["run"], point["games"], point.get("seed"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, required=True)
@@ -233,13 +245,20 @@ def main() -> None:
     for run in range(args.runs):
         for agents in args.agents:
             for targets in args.targets:
-                key = (agents, targets, run, args.games)
-                if any((p["agents"], p["targets"], p["run"], p["games"]) == key for p in points):
+                key = (agents, targets, run, args.games, args.seed)
+                if any(_key(p) == key for p in points):
                     continue
                 points.append(play_point(agents, targets, run, games=args.games, seed=args.seed))
                 store.write_text(json.dumps(points, indent=1) + "\n")
                 print(json.dumps(points[-1]), flush=True)
-    chosen = [p for p in points if p["games"] == args.games and p["run"] < args.runs]
+    # what this call asked for, whatever else the folder holds from earlier calls
+    wanted = {
+        (a, k, r, args.games, args.seed)
+        for a in args.agents
+        for k in args.targets
+        for r in range(args.runs)
+    }
+    chosen = [p for p in points if _key(p) in wanted]
     print("\n".join(table(chosen)))
     print(f"drawn: {figure(chosen, args.out, games=args.games)}")
     loads = [p["load"] for p in chosen]
